@@ -1,0 +1,77 @@
+"""The one path: scene → scene reader → Motion, Character → method → result → key writer → scene.
+
+Used by the operator, the command line and (later) training and the benchmark.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import bpy
+
+from ..core import methods as methods_mod
+from ..core.errors import RigError
+from . import key_writer, scene_reader
+
+
+@dataclass
+class RetargetReport:
+    source: str
+    target: str
+    method: str
+    action: str
+    previous_action: str | None
+    frames: int
+    fps: float
+    source_preset: str | None
+    target_preset: str | None
+    keys: int
+    seconds: float
+    info: dict = field(default_factory=dict)
+
+    def summary(self) -> str:
+        kept = f"; previous action '{self.previous_action}' kept" if self.previous_action else ""
+        return (f"{self.method}: {self.frames} frames of '{self.source}' onto '{self.target}' as action "
+                f"'{self.action}' ({self.keys} keys, {self.seconds:.2f} s{kept})")
+
+
+def _check_editable(obj, role: str) -> None:
+    if obj.library is not None or (obj.data is not None and obj.data.library is not None):
+        raise RigError(f"The {role} '{obj.name}' is linked from a library; make it local or use a library override")
+
+
+def action_name_for(source_obj, target_obj) -> str:
+    src = source_obj.animation_data.action.name if source_obj.animation_data and source_obj.animation_data.action else source_obj.name
+    return f"{src} → {target_obj.name}"
+
+
+def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float | None = None,
+                     copy_extras: bool = True, action_name: str | None = None,
+                     meshes: list | None = None) -> RetargetReport:
+    """Retarget the source armature's action onto the target armature (writes a new action).
+
+    Nothing in the scene changes unless the whole run succeeds.
+    """
+    t0 = time.perf_counter()
+    method_obj = methods_mod.get_method(method)
+    scene_reader._check_armature(source_obj, "source")
+    scene_reader._check_armature(target_obj, "target")
+    _check_editable(target_obj, "target")
+    motion, source_rig = scene_reader.read_motion(source_obj, fps=fps, extras=copy_extras)
+    character = scene_reader.read_character(target_obj, meshes=meshes)
+    result = method_obj.retarget(motion, character)
+    if not copy_extras:
+        result.extra_rotations = {}
+    scene = bpy.context.scene
+    scene_fps = scene.render.fps / scene.render.fps_base
+    written = key_writer.write_result(
+        target_obj, character.rig, result, action_name=action_name or action_name_for(source_obj, target_obj),
+        frame_start=motion.frame_start, scene_fps=scene_fps,
+    )
+    return RetargetReport(
+        source=source_obj.name, target=target_obj.name, method=method_obj.name, action=written.action.name,
+        previous_action=written.previous_action.name if written.previous_action else None,
+        frames=written.frames, fps=result.fps, source_preset=source_rig.preset,
+        target_preset=character.rig.preset, keys=written.keys, seconds=time.perf_counter() - t0,
+        info=dict(result.info),
+    )

@@ -1,0 +1,224 @@
+"""Scene reader: Blender armatures and meshes → :class:`Rig`, :class:`Motion`, :class:`Character`.
+
+The only place where rigs are read. Everything returned is in the canonical world frame
+(Y-up, front +Z, metres): object transforms (location, rotation, a 0.01 scale of centimetre
+rigs) are applied to the data read, never to the user's objects. The scene is left as it was
+(the current frame is restored).
+"""
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+
+from ..core import mapping as mapping_mod
+from ..core import rig as rig_mod
+from ..core.errors import MappingError, MotionError, RigError
+from ..core.types import CANONICAL_FROM_BLENDER, Character, Motion, Rig
+
+MAX_FRAMES = 100_000
+"""Longest motion read in one go (frames)."""
+
+
+def _matrix(m) -> np.ndarray:
+    return np.array([list(row) for row in m], dtype=np.float64)
+
+
+def ordered_bones(arm_obj) -> list:
+    """The armature's bones, parents before children."""
+    out, stack = [], [b for b in arm_obj.data.bones if b.parent is None][::-1]
+    while stack:
+        b = stack.pop()
+        out.append(b)
+        stack.extend(list(b.children)[::-1])
+    return out
+
+
+def bone_list(arm_obj) -> list[tuple[str, str | None]]:
+    return [(b.name, b.parent.name if b.parent else None) for b in ordered_bones(arm_obj)]
+
+
+def _check_armature(obj, role: str) -> None:
+    if obj is None:
+        raise RigError(f"No {role} armature given")
+    if obj.type != "ARMATURE":
+        raise RigError(f"The {role} '{obj.name}' is a {obj.type.lower()}, not an armature")
+    if len(obj.data.bones) == 0:
+        raise RigError(f"The {role} armature '{obj.name}' has no bones")
+
+
+def world_from_armature(obj) -> np.ndarray:
+    return CANONICAL_FROM_BLENDER @ _matrix(obj.matrix_world)
+
+
+def _pose_matrices(obj, order: list[int]) -> np.ndarray:
+    n = len(obj.pose.bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    obj.pose.bones.foreach_get("matrix", buf)
+    return buf.reshape(n, 4, 4).transpose(0, 2, 1)[order].astype(np.float64)
+
+
+def _pose_index(obj, bones: list) -> list[int]:
+    names = {pb.name: i for i, pb in enumerate(obj.pose.bones)}
+    return [names[b.name] for b in bones]
+
+
+def action_range(obj) -> tuple[float, float]:
+    action = obj.animation_data.action if obj.animation_data else None
+    if action is None:
+        raise MotionError(f"The source '{obj.name}' has no action to retarget")
+    start, end = action.frame_range
+    return float(start), float(end)
+
+
+def read_rig(obj, *, mapping: mapping_mod.BoneMapping | None = None,
+             overrides: dict[str, str | None] | None = None, role: str = "target",
+             reference_frame: float | None = None) -> Rig:
+    """Read an armature's rest data and find its canonical T-pose.
+
+    If the rest pose is not a standing humanoid, the pose at ``reference_frame`` (sources: the
+    first frame of their action) or else the current pose is the reference.
+    """
+    _check_armature(obj, role)
+    bones = ordered_bones(obj)
+    pairs = [(b.name, b.parent.name if b.parent else None) for b in bones]
+    if mapping is None:
+        try:
+            mapping = mapping_mod.detect_mapping(pairs, overrides=overrides)
+        except MappingError as exc:
+            raise MappingError(f"{role} '{obj.name}': {exc}") from None
+    index = {b.name: i for i, b in enumerate(bones)}
+    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
+    rest = np.array([_matrix(b.matrix_local) for b in bones])
+    tails = np.array([list(b.tail_local) for b in bones], dtype=np.float64)
+    w = world_from_armature(obj)
+    scene = bpy.context.scene
+    current = (scene.frame_current, scene.frame_subframe)
+    ref_pose = ref_world = None
+    label = "current pose"
+    try:
+        if reference_frame is not None:
+            _set_frame(scene, reference_frame)
+            label = f"pose at frame {reference_frame:g}"
+        bpy.context.view_layer.update()
+        ref_pose = _pose_matrices(obj, _pose_index(obj, bones))
+        ref_world = world_from_armature(obj)
+    finally:
+        if reference_frame is not None:
+            scene.frame_set(current[0], subframe=current[1])
+    return rig_mod.make_rig(
+        obj.name, [b.name for b in bones], parents, rest, w, mapping.joints,
+        rest_tails=tails, reference_pose=ref_pose, reference_world=ref_world,
+        reference_label=label, preset=mapping.preset,
+    )
+
+
+def _set_frame(scene, frame: float) -> None:
+    whole = math.floor(frame)
+    scene.frame_set(int(whole), subframe=float(frame - whole))
+
+
+def sample_frames(start: float, end: float, scene_fps: float, fps: float | None) -> np.ndarray:
+    """Scene frames at which a motion from ``start`` to ``end`` is sampled at ``fps``
+    (default: the scene's rate). Sampling is by time, so fractional keys (glTF) are honoured."""
+    fps = fps or scene_fps
+    step = scene_fps / fps
+    count = int(math.floor((end - start) / step + 1e-6)) + 1
+    if count > MAX_FRAMES:
+        raise MotionError(f"The action is {count} frames long; at most {MAX_FRAMES} frames can be retargeted at once")
+    return start + step * np.arange(count)
+
+
+def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
+                frame_range: tuple[float, float] | None = None, extras: bool = True,
+                mapping: mapping_mod.BoneMapping | None = None) -> tuple[Motion, Rig]:
+    """Read a source armature's action as a canonical :class:`Motion` (and its :class:`Rig`).
+
+    The action itself is only evaluated, never modified.
+    """
+    _check_armature(obj, "source")
+    start, end = frame_range or action_range(obj)
+    scene = bpy.context.scene
+    scene_fps = scene.render.fps / scene.render.fps_base
+    frames = sample_frames(start, end, scene_fps, fps)
+    if rig is None:
+        rig = read_rig(obj, mapping=mapping, role="source", reference_frame=start)
+    bones = [obj.data.bones[n] for n in rig.bone_names]
+    order = _pose_index(obj, bones)
+    t = len(frames)
+    rots = np.empty((t, len(bones), 4))
+    heads = np.empty((t, len(bones), 3))
+    current = (scene.frame_current, scene.frame_subframe)
+    try:
+        for k, f in enumerate(frames):
+            _set_frame(scene, float(f))
+            rots[k], heads[k] = rig_mod.world_pose(world_from_armature(obj), _pose_matrices(obj, order))
+    finally:
+        scene.frame_set(current[0], subframe=current[1])
+    action = obj.animation_data.action
+    motion = rig_mod.motion_from_pose(rig, rots, heads, fps=fps or scene_fps, name=action.name,
+                                      frame_start=start, extras=extras)
+    return motion, rig
+
+
+def skinned_meshes(arm_obj) -> list:
+    """Mesh objects deformed by the armature (Armature modifier or armature parenting)."""
+    out = []
+    for ob in bpy.context.scene.objects:
+        if ob.type != "MESH":
+            continue
+        uses = any(m.type == "ARMATURE" and m.object == arm_obj for m in ob.modifiers)
+        if uses or (ob.parent == arm_obj and ob.parent_type == "ARMATURE"):
+            out.append(ob)
+    return out
+
+
+def _mesh_arrays(mesh_obj, rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    me = mesh_obj.data
+    n = len(me.vertices)
+    co = np.empty(n * 3, dtype=np.float32)
+    me.vertices.foreach_get("co", co)
+    m = CANONICAL_FROM_BLENDER @ _matrix(mesh_obj.matrix_world)
+    verts = (np.c_[co.reshape(n, 3).astype(np.float64), np.ones(n)] @ m.T)[:, :3]
+    me.calc_loop_triangles()
+    tri = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
+    me.loop_triangles.foreach_get("vertices", tri)
+    bone_of_group = {}
+    names = {n: i for i, n in enumerate(rig.bone_names)}
+    for g in mesh_obj.vertex_groups:
+        if g.name in names:
+            bone_of_group[g.index] = names[g.name]
+    weights = np.zeros((n, len(rig.bone_names)), dtype=np.float32)
+    if bone_of_group:
+        for v in me.vertices:
+            for g in v.groups:
+                b = bone_of_group.get(g.group)
+                if b is not None:
+                    weights[v.index, b] += g.weight
+    return verts, tri.reshape(-1, 3), weights
+
+
+def read_character(obj, *, rig: Rig | None = None, meshes: list | None = None,
+                   require_mesh: bool = False, mapping: mapping_mod.BoneMapping | None = None) -> Character:
+    """Read a target armature and its skinned mesh(es) as a canonical :class:`Character`."""
+    _check_armature(obj, "target")
+    rig = rig or read_rig(obj, mapping=mapping, role="target")
+    meshes = skinned_meshes(obj) if meshes is None else meshes
+    if not meshes:
+        if require_mesh:
+            raise RigError(f"The target '{obj.name}' has no mesh deformed by it")
+        return rig_mod.make_character(rig)
+    verts, faces, weights = [], [], []
+    offset = 0
+    for ob in meshes:
+        v, f, w = _mesh_arrays(ob, rig)
+        if not w.any():
+            raise RigError(f"The mesh '{ob.name}' has no skin weights for the bones of '{obj.name}'")
+        verts.append(v)
+        faces.append(f + offset)
+        weights.append(w)
+        offset += len(v)
+    deform = np.array([obj.data.bones[n].use_deform for n in rig.bone_names])
+    return rig_mod.make_character(rig, np.concatenate(verts), np.concatenate(faces),
+                                  np.concatenate(weights), deform)

@@ -1,0 +1,85 @@
+"""Retargeting methods behind one interface. Copy and Copy† live here; R²ET plugs in the same way.
+
+A method maps a :class:`~.types.Motion` (played by character A) onto a
+:class:`~.types.Character` B and returns a :class:`~.types.RetargetResult` (canonical frame,
+metres, T-pose-relative rotations).
+"""
+from __future__ import annotations
+
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .errors import R2ETError
+from .types import Character, Motion, RetargetResult
+
+
+class RetargetMethod(Protocol):
+    name: str
+    label: str
+    description: str
+
+    def retarget(self, motion: Motion, character: Character) -> RetargetResult: ...
+
+
+def scaled_root_trajectory(motion: Motion, character: Character, scale: float) -> np.ndarray:
+    """Root trajectory of B: A's displacement from its reference hips position, times ``scale``,
+    added to B's own reference hips position (so B's root keeps its own height and place).
+
+    This is the integral of the reference's root velocity ``v_B = v_A · scale`` started at B's
+    own root. Returns (T, 3), canonical frame, metres.
+    """
+    return character.offsets[0] + scale * (motion.root_positions - motion.offsets[0])
+
+
+class Copy:
+    """The paper's Copy baseline: copy canonical local rotations; root velocity × h_B / h_A.
+
+    With ``scale_root=False`` it is Copy† (raw root velocity).
+    """
+
+    def __init__(self, scale_root: bool = True):
+        self.scale_root = scale_root
+        self.name = "copy" if scale_root else "copy_raw_root"
+        self.label = "Copy" if scale_root else "Copy (raw root)"
+        self.description = (
+            "Copy joint rotations; root motion scaled by the height ratio"
+            if scale_root else "Copy joint rotations and the unscaled root motion"
+        )
+
+    def retarget(self, motion: Motion, character: Character) -> RetargetResult:
+        scale = character.height / motion.height if self.scale_root else 1.0
+        rotations = motion.rotations.copy()
+        # Joints the target lacks have no bone to carry their rotation: fold nothing, the
+        # parent carries on (the key writer only writes present joints).
+        return RetargetResult(
+            method=self.name,
+            rotations=rotations,
+            root_positions=scaled_root_trajectory(motion, character, scale),
+            fps=motion.fps,
+            extra_rotations={k: v.copy() for k, v in motion.extra_rotations.items()},
+            info={"root_scale": scale},
+        )
+
+
+_REGISTRY: dict[str, Callable[[], RetargetMethod]] = {
+    "copy": lambda: Copy(scale_root=True),
+    "copy_raw_root": lambda: Copy(scale_root=False),
+}
+
+
+def register_method(name: str, factory: Callable[[], RetargetMethod]) -> None:
+    """Make a method available by name (R²ET registers itself here)."""
+    _REGISTRY[name] = factory
+
+
+def available_methods() -> list[str]:
+    return list(_REGISTRY)
+
+
+def get_method(name: str) -> RetargetMethod:
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise R2ETError(f"Unknown method '{name}'; available: {', '.join(_REGISTRY)}") from None
+    return factory()

@@ -1,0 +1,58 @@
+"""Shared pytest setup and fixtures.
+
+Keep this module light: it must not import ``bpy`` (or torch) at import time, so that runs of the
+bpy-free core tests stay fast. Import heavy modules inside fixtures.
+"""
+from __future__ import annotations
+
+# --- Hermetic environment: must run before anything imports bpy. ----------------------------
+import atexit
+import os
+import shutil
+import tempfile
+
+_HERMETIC_VARS = ("BLENDER_USER_RESOURCES", "XDG_CACHE_HOME")
+if not all(os.environ.get(name) for name in _HERMETIC_VARS):
+    _hermetic_root = tempfile.mkdtemp(prefix="r2et_tests_")
+    atexit.register(shutil.rmtree, _hermetic_root, ignore_errors=True)
+    for _name in _HERMETIC_VARS:
+        if not os.environ.get(_name):
+            _path = os.path.join(_hermetic_root, _name.lower())
+            os.makedirs(_path, exist_ok=True)
+            os.environ[_name] = _path
+os.environ["OMP_NUM_THREADS"] = "1"  # steady torch timings on few cores
+# ----------------------------------------------------------------------------------------------
+
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def empty_scene():
+    """Reset Blender to an empty scene before the test; yields the active scene."""
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    yield bpy.context.scene
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    """The shared material folder (``$R2ET_SHARED``, else ``<repo>/../shared``); skips if absent."""
+    env = os.environ.get("R2ET_SHARED")
+    path = Path(env) if env else REPO_ROOT.parent / "shared"
+    if not path.is_dir():
+        source = "R2ET_SHARED" if env else "default location <repo>/../shared"
+        pytest.skip(f"shared material not found at {path} ({source}); set R2ET_SHARED to its folder")
+    return path
+
+
+@pytest.fixture(scope="session")
+def built_extension_zip(tmp_path_factory) -> Path:
+    """The Blender extension zip, built once per session with Blender's own extension tool."""
+    from r2et_blender.build_extension import build_extension
+
+    return build_extension(tmp_path_factory.mktemp("extension"))
