@@ -56,3 +56,30 @@ def built_extension_zip(tmp_path_factory) -> Path:
     from r2et_blender.build_extension import build_extension
 
     return build_extension(tmp_path_factory.mktemp("extension"))
+
+
+BANDAI_ARCHIVES = {"dataset-1": "dataset-1-subset.tar.xz", "dataset-2": "dataset-2.tar.xz"}
+
+
+@pytest.fixture(scope="session")
+def bandai_clip(shared_dir, tmp_path_factory):
+    """Extract Bandai Namco BVH clips from ../shared into a temporary cache (never the repo).
+
+    Returns a function ``clip(name, archive="dataset-1") -> Path``.
+    """
+    import tarfile
+
+    cache = tmp_path_factory.mktemp("bandai")
+    archive_dir = shared_dir / "data" / "motions" / "bandai-namco"
+
+    def clip(name: str, archive: str = "dataset-1") -> Path:
+        out = cache / name
+        if not out.exists():
+            with tarfile.open(archive_dir / BANDAI_ARCHIVES[archive], "r:xz") as tar:
+                member = next((m for m in tar if m.name.rsplit("/", 1)[-1] == name), None)
+                if member is None:
+                    pytest.fail(f"{name} is not in {BANDAI_ARCHIVES[archive]}")
+                out.write_bytes(tar.extractfile(member).read())
+        return out
+
+    return clip

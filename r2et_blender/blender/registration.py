@@ -7,9 +7,9 @@ _cli_handle = None
 
 
 def _classes() -> list[type]:
-    from . import properties, operators, panels
+    from . import properties, operators, ui
 
-    return [*properties.CLASSES, *operators.CLASSES, *panels.CLASSES]
+    return [*properties.CLASSES, *operators.CLASSES, *ui.CLASSES]
 
 
 def register() -> None:

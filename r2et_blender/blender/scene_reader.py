@@ -142,24 +142,52 @@ def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
     scene = bpy.context.scene
     scene_fps = scene.render.fps / scene.render.fps_base
     frames = sample_frames(start, end, scene_fps, fps)
-    if rig is None:
-        rig = read_rig(obj, mapping=mapping, role="source", reference_frame=start)
-    bones = [obj.data.bones[n] for n in rig.bone_names]
+    bones = ordered_bones(obj)
     order = _pose_index(obj, bones)
     t = len(frames)
-    rots = np.empty((t, len(bones), 4))
-    heads = np.empty((t, len(bones), 3))
+    mats = np.empty((t, len(bones), 4, 4))
+    worlds = np.empty((t, 4, 4))
     current = (scene.frame_current, scene.frame_subframe)
     try:
         for k, f in enumerate(frames):
             _set_frame(scene, float(f))
-            rots[k], heads[k] = rig_mod.world_pose(world_from_armature(obj), _pose_matrices(obj, order))
+            mats[k] = _pose_matrices(obj, order)
+            worlds[k] = world_from_armature(obj)
     finally:
         scene.frame_set(current[0], subframe=current[1])
+    if rig is None:
+        # A rest pose that is no standing humanoid (BVH straight-line rests): the frame of the
+        # action closest to standing defines the T-pose (up to 64 frames evenly spaced are tried).
+        pick = np.unique(np.linspace(0, t - 1, min(t, 64)).round().astype(int))
+        rig = _read_rig_with_reference(obj, bones, mapping, mats[pick], worlds[pick], frames[pick])
+    else:
+        order_map = {b.name: i for i, b in enumerate(ordered_bones(obj))}
+        sel = [order_map[n] for n in rig.bone_names]
+        mats = mats[:, sel]
+    rots, heads = rig_mod.world_pose(worlds, mats)
     action = obj.animation_data.action
     motion = rig_mod.motion_from_pose(rig, rots, heads, fps=fps or scene_fps, name=action.name,
                                       frame_start=start, extras=extras)
     return motion, rig
+
+
+def _read_rig_with_reference(obj, bones, mapping, mats, worlds, frames) -> Rig:
+    pairs = [(b.name, b.parent.name if b.parent else None) for b in bones]
+    if mapping is None:
+        try:
+            mapping = mapping_mod.detect_mapping(pairs)
+        except MappingError as exc:
+            raise MappingError(f"source '{obj.name}': {exc}") from None
+    index = {b.name: i for i, b in enumerate(bones)}
+    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
+    rest = np.array([_matrix(b.matrix_local) for b in bones])
+    tails = np.array([list(b.tail_local) for b in bones], dtype=np.float64)
+    rig = rig_mod.make_rig(obj.name, [b.name for b in bones], parents, rest, worlds[0], mapping.joints,
+                           rest_tails=tails, reference_pose=mats, reference_world=worlds,
+                           reference_label="sampled frame", preset=mapping.preset)
+    if rig.reference.startswith("sampled frame "):
+        rig.reference = f"frame {frames[int(rig.reference.rsplit(' ', 1)[1])]:g}"
+    return rig
 
 
 def skinned_meshes(arm_obj) -> list:

@@ -132,7 +132,8 @@ def make_rig(
     canonical world from armature space. If the rest pose is not a standing humanoid (e.g. a BVH
     skeleton whose rest is a straight line), ``reference_pose`` ((B, 4, 4) armature-space pose
     matrices, e.g. the first frame of its motion, with its own ``reference_world``) is used
-    instead. Raises :class:`RigError` if neither is usable.
+    instead; it may hold K candidate poses ((K, B, 4, 4), worlds (K, 4, 4)), of which the one
+    closest to standing is taken. Raises :class:`RigError` if none is usable.
     """
     bone_names = list(bone_names)
     parents = np.asarray(parents, dtype=np.int64)
@@ -155,16 +156,25 @@ def make_rig(
                 f"'{name}': the rest pose is not a standing humanoid (spine up, legs down);"
                 " pose it in a T- or A-pose or give a motion frame as reference"
             )
-        ref_w = w if reference_world is None else np.asarray(reference_world, dtype=np.float64)
-        ref_rot, ref_heads = world_pose(ref_w, reference_pose)
-        align = _alignment_from(ref_heads, None, bone_names, parents, joint_bones)
+        poses = np.asarray(reference_pose, dtype=np.float64)
+        worlds = w if reference_world is None else np.asarray(reference_world, dtype=np.float64)
+        if poses.ndim == 3:
+            poses = poses[None]
+        worlds = np.broadcast_to(worlds, (len(poses), 4, 4))
+        best = None
+        for k in range(len(poses)):
+            ref_rot, ref_heads = world_pose(worlds[k], poses[k])
+            cand = _alignment_from(ref_heads, None, bone_names, parents, joint_bones)
+            if best is None or cand.standing_score() < best[0].standing_score():
+                best = (cand, ref_rot, k)
+        align, ref_rot, k = best
         if not align.is_standing_reference():
             raise RigError(
                 f"'{name}': neither the rest pose nor the {reference_label} is a standing humanoid"
                 " (spine up, legs down); cannot find its T-pose"
             )
         bone_delta = Q.multiply(ref_rot, Q.inverse(rest_rot))
-        label = reference_label
+        label = reference_label if len(poses) == 1 else f"{reference_label} {k}"
 
     alignment = Q.identity((len(bone_names),))
     for b in range(len(bone_names)):

@@ -68,9 +68,13 @@ class TPoseAlignment:
     swing_degrees: np.ndarray
     """(22,) how far each bone had to swing relative to its parent (the hips: from upright)."""
 
+    def standing_score(self) -> float:
+        """Largest swing (degrees) of the spine and legs: 0 for a perfect standing T-pose."""
+        return float(np.max(self.swing_degrees[[0, *_STANDING_CHECK]]))
+
     def is_standing_reference(self) -> bool:
         """True when the reference looks like a standing humanoid (spine up, legs down)."""
-        return bool(np.all(self.swing_degrees[[0, *_STANDING_CHECK]] <= MAX_STANDING_SWING_DEG))
+        return self.standing_score() <= MAX_STANDING_SWING_DEG
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -1,0 +1,4 @@
+"""Operators, one per file."""
+from .retarget import R2ET_OT_retarget
+
+CLASSES = [R2ET_OT_retarget]

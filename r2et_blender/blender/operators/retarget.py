@@ -1,0 +1,59 @@
+"""``r2et.retarget``: retarget the source armature's action onto the target armature."""
+from __future__ import annotations
+
+import bpy
+
+from ...core.errors import R2ETError
+from .. import pipeline
+
+
+def _resolve(context, op) -> tuple:
+    """Source and target: operator arguments, else the panel's choice, else the selection
+    (active armature = target, the other selected armature = source)."""
+    settings = context.scene.r2et
+    objects = bpy.data.objects
+    source = objects.get(op.source) if op.source else settings.source
+    target = objects.get(op.target) if op.target else settings.target
+    if op.source and source is None:
+        raise R2ETError(f"No object named '{op.source}'")
+    if op.target and target is None:
+        raise R2ETError(f"No object named '{op.target}'")
+    active = context.view_layer.objects.active
+    selected = [ob for ob in context.selected_objects if ob.type == "ARMATURE"]
+    if target is None and active is not None and active.type == "ARMATURE":
+        target = active
+    if source is None:
+        others = [ob for ob in selected if ob != target]
+        if len(others) == 1:
+            source = others[0]
+    if source is None or target is None:
+        raise R2ETError("Choose a source and a target armature in the R²ET panel (or select the source, then the target)")
+    return source, target
+
+
+class R2ET_OT_retarget(bpy.types.Operator):
+    """Retarget the source armature's action onto the target armature"""
+
+    bl_idname = "r2et.retarget"
+    bl_label = "Retarget"
+    bl_options = {"REGISTER", "UNDO"}
+
+    source: bpy.props.StringProperty(name="Source", default="", options={"SKIP_SAVE"},
+                                     description="Source armature name (default: the panel's choice)")
+    target: bpy.props.StringProperty(name="Target", default="", options={"SKIP_SAVE"},
+                                     description="Target armature name (default: the panel's choice)")
+    method: bpy.props.StringProperty(name="Method", default="", options={"SKIP_SAVE"},
+                                     description="Method name (default: the panel's choice)")
+
+    def execute(self, context):
+        settings = context.scene.r2et
+        try:
+            source, target = _resolve(context, self)
+            report = pipeline.retarget_objects(source, target, method=self.method or settings.method,
+                                               copy_extras=settings.copy_extras)
+        except R2ETError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        settings.last_report = report.summary()
+        self.report({"INFO"}, report.summary())
+        return {"FINISHED"}
