@@ -83,3 +83,29 @@ def bandai_clip(shared_dir, tmp_path_factory):
         return out
 
     return clip
+
+
+EXTENSION_MODULE = "bl_ext.user_default.r2et_blender"
+"""Module name of the installed extension (repository ``user_default``, id ``r2et_blender``)."""
+
+
+@pytest.fixture(scope="session")
+def installed_extension(built_extension_zip):
+    """The built extension zip installed into ``user_default`` and enabled, once per session
+    (a Blender class can be registered only once per process, so the dev package is never
+    registered in tests). Yields the installed package module (``bl_ext.user_default.r2et_blender``).
+    Tests that disable the add-on must enable it again before they end."""
+    import importlib
+    import sys
+
+    import bpy
+
+    result = bpy.ops.extensions.package_install_files(
+        filepath=str(built_extension_zip), repo="user_default", enable_on_install=True)
+    assert result == {"FINISHED"}, result
+    assert EXTENSION_MODULE in bpy.context.preferences.addons, "the extension was not enabled"
+    module = sys.modules.get(EXTENSION_MODULE) or importlib.import_module(EXTENSION_MODULE)
+    yield module
+    # Uninstall (disables it too), so that a non-hermetic BLENDER_USER_RESOURCES is left clean.
+    repos = [r.module for r in bpy.context.preferences.extensions.repos]
+    bpy.ops.extensions.package_uninstall(repo_index=repos.index("user_default"), pkg_id="r2et_blender")

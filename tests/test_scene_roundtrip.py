@@ -11,6 +11,13 @@ from r2et_blender.core import kinematics, quaternion as Q, skeleton as S
 from r2et_blender.core.types import RetargetResult
 
 
+@pytest.fixture
+def scene30(empty_scene):
+    """An empty scene at 30 fps, the rate of the synthetic results."""
+    empty_scene.render.fps = 30
+    return empty_scene
+
+
 def _random_result(rig, frames=40, fps=30.0, seed=0):
     rng = np.random.default_rng(seed)
     axis = rng.normal(size=(S.NUM_JOINTS, 3))
@@ -41,19 +48,19 @@ CASES = [
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(str(v) for v in c.values()))
-def test_write_then_read_matches(empty_scene, case):
+def test_write_then_read_matches(scene30, case):
     from r2et_blender.blender import key_writer, scene_reader
 
     arm, _ = rigs.build_character(**case)
     rig = scene_reader.read_rig(arm)
     result = _random_result(rig)
     key_writer.write_result(arm, rig, result, action_name="roundtrip", frame_start=1)
-    motion, _ = scene_reader.read_motion(arm, rig=rig, extras=False)
+    motion, _ = scene_reader.read_motion(arm, rig=rig, fps=30.0, extras=False)
     assert motion.num_frames == result.num_frames
     _compare(motion, result, rig)
 
 
-def test_blender_pose_matches_solved_pose(empty_scene):
+def test_blender_pose_matches_solved_pose(scene30):
     """The pose Blender evaluates equals the pose the core solved (all bones, world frame)."""
     import bpy
 
@@ -100,11 +107,11 @@ def test_euler_bvh_target_with_missing_joint(empty_scene, bandai_clip):
     assert rig.reference != "rest" and not rig.present[S.JOINT_INDEX["Spine1"]]
     result = _random_result(rig)
     key_writer.write_result(arm, rig, result, action_name="euler", frame_start=1)
-    motion, _ = scene_reader.read_motion(arm, rig=rig, extras=False)
+    motion, _ = scene_reader.read_motion(arm, rig=rig, fps=30.0, extras=False)
     _compare(motion, result, rig)
 
 
-def test_extra_bones_copied_by_name(empty_scene):
+def test_extra_bones_copied_by_name(scene30):
     """Fingers both rigs have (different prefixes, proportions) follow the source."""
     from r2et_blender.blender import key_writer, pipeline, scene_reader
 
@@ -118,17 +125,17 @@ def test_extra_bones_copied_by_name(empty_scene):
 
     tgt, _ = rigs.build_character("mixamo", "A", height=1.5, arm_scale=1.1, location=(2, 0, 0))
     pipeline.retarget_objects(src, tgt, method="copy")
-    a, _ = scene_reader.read_motion(src, rig=src_rig)
-    b, _ = scene_reader.read_motion(tgt)
+    a, _ = scene_reader.read_motion(src, rig=src_rig, fps=30.0)
+    b, _ = scene_reader.read_motion(tgt, fps=30.0)
     assert np.degrees(Q.angle_between(a.extra_rotations[finger], b.extra_rotations[finger])).max() < 1e-3
     assert np.degrees(Q.angle(b.extra_rotations[finger][-1])) > 30  # it really moved
 
     pipeline.retarget_objects(src, tgt, method="copy", copy_extras=False)
-    c, _ = scene_reader.read_motion(tgt)
+    c, _ = scene_reader.read_motion(tgt, fps=30.0)
     assert np.degrees(Q.angle(c.extra_rotations[finger])).max() < 1e-3  # left at rest
 
 
-def test_source_object_transform_is_applied(empty_scene):
+def test_source_object_transform_is_applied(scene30):
     """The same motion on a source in centimetres, Y-up, rotated and moved gives the same
     canonical motion (object transforms are read, never applied to the objects)."""
     from r2et_blender.blender import key_writer, scene_reader
@@ -141,8 +148,8 @@ def test_source_object_transform_is_applied(empty_scene):
     key_writer.write_result(plain, rig_plain, result, action_name="a", frame_start=1)
     key_writer.write_result(fancy, rig_fancy, result, action_name="b", frame_start=1)
     scale_before = tuple(fancy.scale)
-    a, _ = scene_reader.read_motion(plain)
-    b, _ = scene_reader.read_motion(fancy)
+    a, _ = scene_reader.read_motion(plain, fps=30.0)
+    b, _ = scene_reader.read_motion(fancy, fps=30.0)
     assert tuple(fancy.scale) == scale_before
     assert np.degrees(Q.angle_between(a.rotations, b.rotations)).max() < 1e-3
     assert np.abs(a.root_positions - b.root_positions).max() < 1e-4

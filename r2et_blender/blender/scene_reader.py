@@ -124,7 +124,7 @@ def sample_frames(start: float, end: float, scene_fps: float, fps: float | None)
     (default: the scene's rate). Sampling is by time, so fractional keys (glTF) are honoured."""
     fps = fps or scene_fps
     step = scene_fps / fps
-    count = int(math.floor((end - start) / step + 1e-6)) + 1
+    count = int(math.floor((end - start) / step + 1e-3)) + 1  # keys are float32
     if count > MAX_FRAMES:
         raise MotionError(f"The action is {count} frames long; at most {MAX_FRAMES} frames can be retargeted at once")
     return start + step * np.arange(count)
