@@ -11,6 +11,7 @@ import bpy
 
 from ..core import methods as methods_mod
 from ..core.errors import RigError
+from ..core.mapping import BoneMapping, validate_mapping
 from . import key_writer, scene_reader
 
 
@@ -47,18 +48,26 @@ def action_name_for(source_obj, target_obj) -> str:
 
 def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float | None = None,
                      copy_extras: bool = True, action_name: str | None = None,
-                     meshes: list | None = None) -> RetargetReport:
+                     meshes: list | None = None,
+                     source_mapping: BoneMapping | None = None,
+                     target_mapping: BoneMapping | None = None) -> RetargetReport:
     """Retarget the source armature's action onto the target armature (writes a new action).
 
-    Nothing in the scene changes unless the whole run succeeds.
+    ``source_mapping`` / ``target_mapping`` replace the automatic bone detection (e.g. a mapping
+    saved with :meth:`BoneMapping.save` and edited by the user). Nothing in the scene changes
+    unless the whole run succeeds.
     """
     t0 = time.perf_counter()
     method_obj = methods_mod.get_method(method)
     scene_reader._check_armature(source_obj, "source")
     scene_reader._check_armature(target_obj, "target")
     _check_editable(target_obj, "target")
-    motion, source_rig = scene_reader.read_motion(source_obj, fps=fps, extras=copy_extras)
-    character = scene_reader.read_character(target_obj, meshes=meshes)
+    if source_mapping is not None:
+        validate_mapping(source_mapping, scene_reader.bone_list(source_obj))
+    if target_mapping is not None:
+        validate_mapping(target_mapping, scene_reader.bone_list(target_obj))
+    motion, source_rig = scene_reader.read_motion(source_obj, fps=fps, extras=copy_extras, mapping=source_mapping)
+    character = scene_reader.read_character(target_obj, meshes=meshes, mapping=target_mapping)
     result = method_obj.retarget(motion, character)
     if not copy_extras:
         result.extra_rotations = {}
