@@ -6,6 +6,7 @@ the others.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -39,7 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
 def output_path(out: str, source: Path, target: Path, fmt: str, batch: bool) -> Path:
     """Where the result for ``source`` goes."""
     if "{source}" in out or "{target}" in out:
-        return Path(out.format(source=source.stem, target=target.stem))
+        # Plain replacement: other braces in a path are no format fields.
+        p = Path(out.replace("{source}", source.stem).replace("{target}", target.stem))
+        return p if p.suffix else p.with_name(f"{p.name}.{fmt}")
     p = Path(out)
     if p.suffix and not p.is_dir():
         if batch:
@@ -56,48 +59,106 @@ def _one_line(exc: BaseException) -> str:
     return msg if isinstance(exc, R2ETError) else f"{type(exc).__name__}: {msg}"
 
 
+def _error_line(path: Path, exc: BaseException) -> str:
+    """``error: <file>: <message>``, naming the file once (file_io's messages start with it)."""
+    msg = _one_line(exc)
+    for name in (str(path), path.name):
+        if msg.startswith(name + ":"):
+            return f"error: {msg}"
+    return f"error: {path.name}: {msg}"
+
+
+class _Progress:
+    """A tqdm bar on stderr for batches (plain ``[i/n]`` lines without tqdm, e.g. in a stock
+    Blender); messages go through it so that they never land in the middle of the bar."""
+
+    def __init__(self, total: int, stream, enabled: bool):
+        self.stream, self.total, self.done, self.bar = stream, total, 0, None
+        self.enabled = enabled
+        if enabled:
+            try:
+                from tqdm import tqdm
+            except ImportError:  # tqdm is optional inside a stock Blender
+                return
+            self.bar = tqdm(total=total, unit="clip", file=stream)
+
+    def write(self, line: str) -> None:
+        if self.bar is not None:
+            self.bar.write(line, file=self.stream)
+        else:
+            print(line, file=self.stream, flush=True)
+
+    def update(self, name: str) -> None:
+        self.done += 1
+        if self.bar is not None:
+            self.bar.update(1)
+        elif self.enabled:
+            self.write(f"[{self.done}/{self.total}] {name}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _load_target(file_io, target: Path):
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    return file_io.pick_armature(file_io.import_file(target), role="target", path=target)
+
+
 def run_retarget(args: argparse.Namespace) -> int:
     import bpy
 
-    from .blender import file_io, pipeline
+    from .blender import file_io, pipeline, scene_reader
+    from .core.methods import get_method
 
+    err = sys.stderr  # ours only: Blender's importers' chatter goes to stdout
+    try:
+        get_method(args.method)
+    except Exception as exc:
+        print(f"error: {_one_line(exc)}", file=err)
+        return 2
     sources = [Path(s) for s in args.source]
     target = Path(args.target)
     batch = len(sources) > 1
     try:
         outs = [output_path(args.out, s, target, args.format, batch) for s in sources]
+        for out in outs:
+            if out.suffix.lower() not in file_io.OUTPUT_SUFFIXES:
+                raise ValueError(f"{out.name}: unsupported output format '{out.suffix}' "
+                                 f"(use {', '.join(file_io.OUTPUT_SUFFIXES)})")
+        if len(set(outs)) < len(outs):
+            raise ValueError("several sources would write the same output file; "
+                             "put {source} in --out or use a folder")
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {exc}", file=err)
         return 2
-    failures = 0
-    try:
-        from tqdm import tqdm
-        bar = tqdm(total=len(sources), unit="clip", disable=args.quiet or not batch, file=sys.stderr)
-    except ImportError:  # tqdm is optional inside a stock Blender
-        bar = None
-    for src, out in zip(sources, outs):
+    with contextlib.redirect_stderr(sys.stdout):
+        # A bad target fails every source: say so once.
         try:
-            bpy.ops.wm.read_homefile(use_empty=True)
-            target_objs = file_io.import_file(target)
-            target_arm = file_io.pick_armature(target_objs, role="target", path=target)
-            source_objs = file_io.import_file(src)
-            source_arm = file_io.pick_armature(source_objs, role="source", path=src)
-            report = pipeline.retarget_objects(source_arm, target_arm, method=args.method, fps=args.fps,
-                                               copy_extras=not args.no_extras)
-            from .blender import scene_reader
-
-            start, end = scene_reader.action_range(target_arm)
-            file_io.export_file(out, target_arm, scene_reader.skinned_meshes(target_arm),
-                                (int(round(start)), int(round(end))))
-            if not args.quiet:
-                print(f"{src.name}: {report.summary()} -> {out}", file=sys.stderr)
-        except Exception as exc:  # one bad file must not stop the batch
-            failures += 1
-            print(f"error: {src.name}: {_one_line(exc)}", file=sys.stderr)
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+            scene_reader.read_rig(_load_target(file_io, target), role="target")
+        except Exception as exc:
+            print(_error_line(target, exc), file=err)
+            return 1
+        failures = 0
+        progress = _Progress(len(sources), err, enabled=batch and not args.quiet)
+        for src, out in zip(sources, outs):
+            try:
+                target_arm = _load_target(file_io, target)
+                source_arm = file_io.pick_armature(file_io.import_file(src), role="source", path=src)
+                report = pipeline.retarget_objects(source_arm, target_arm, method=args.method, fps=args.fps,
+                                                   copy_extras=not args.no_extras)
+                start, end = scene_reader.action_range(target_arm)
+                file_io.export_file(out, target_arm, scene_reader.skinned_meshes(target_arm),
+                                    (int(round(start)), int(round(end))))
+                if not args.quiet:
+                    progress.write(f"{src.name}: {report.summary()} -> {out}")
+            except Exception as exc:  # one bad file must not stop the batch
+                failures += 1
+                progress.write(_error_line(src, exc))
+            progress.update(src.name)
+        progress.close()
     return 1 if failures else 0
 
 
@@ -107,13 +168,15 @@ def run_mapping(args: argparse.Namespace) -> int:
     from .blender import file_io, scene_reader
     from .core import mapping
 
+    err = sys.stderr
     try:
-        bpy.ops.wm.read_homefile(use_empty=True)
-        objs = file_io.import_file(args.file)
-        arm = file_io.pick_armature(objs, role="target", path=args.file)
-        m = mapping.detect_mapping(scene_reader.bone_list(arm))
+        with contextlib.redirect_stderr(sys.stdout):
+            bpy.ops.wm.read_homefile(use_empty=True)
+            objs = file_io.import_file(args.file)
+            arm = file_io.pick_armature(objs, role="target", path=args.file)
+            m = mapping.detect_mapping(scene_reader.bone_list(arm))
     except Exception as exc:
-        print(f"error: {Path(args.file).name}: {_one_line(exc)}", file=sys.stderr)
+        print(_error_line(Path(args.file), exc), file=err)
         return 1
     print(f"preset: {m.preset or 'generic'}")
     for joint, bone in m.joints.items():

@@ -104,7 +104,6 @@ def _expect_error(op_class, *, source="", target="", method="", contains=()):
     assert reports == [({"ERROR"}, message)], reports
     assert _snapshot() == before, "the scene changed after a refused retarget"
 
-    print("MSG:", message)
     for part in contains:
         assert part in message, f"{part!r} not in {message!r}"
     return message
@@ -131,7 +130,7 @@ def test_control_case_succeeds(scene):
     n_actions = len(bpy.data.actions)
     assert bpy.ops.r2et.retarget() == {"FINISHED"}
     assert len(bpy.data.actions) == n_actions + 1
-    assert tgt.animation_data.action.name == "SrcAction → Tgt" or "Tgt" in tgt.animation_data.action.name
+    assert tgt.animation_data.action.name == f"{src.animation_data.action.name} → Tgt"
 
 
 # --- error paths ----------------------------------------------------------------------------------
@@ -232,9 +231,8 @@ def test_target_linked_from_library(scene, op_class, tmp_path):
         data_to.objects = [n for n in data_from.objects if n in ("LibRig", "LibRig_body")]
     for ob in data_to.objects:
         bpy.context.scene.collection.objects.link(ob)
-    linked = bpy.data.objects["LibRig", str(lib_path)] if ("LibRig", str(lib_path)) in bpy.data.objects \
-        else next(ob for ob in data_to.objects if ob.name == "LibRig")
-    assert linked.library is not None
+    linked = next(ob for ob in data_to.objects if ob.type == "ARMATURE")
+    assert linked.library is not None and linked.name == "LibRig"
     _choose(src, linked)
     _expect_error(op_class, contains=("LibRig", "library"))
 
@@ -249,4 +247,17 @@ def test_unknown_method(scene, op_class):
 def test_source_and_target_are_the_same(scene, op_class):
     src = _source()
     _choose(src, src)
-    _expect_error(op_class, contains=("Src",))
+    _expect_error(op_class, contains=("Src", "same"))
+
+
+def test_only_source_chosen_and_active(scene, op_class):
+    """The selection fallback must not turn the chosen source into its own target."""
+    import bpy
+
+    src = _source()
+    bpy.context.scene.r2et.source = src
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(False)
+    src.select_set(True)
+    bpy.context.view_layer.objects.active = src
+    _expect_error(op_class, contains=("Choose a source and a target",))

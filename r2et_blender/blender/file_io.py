@@ -29,6 +29,41 @@ def _link_appended(objects) -> None:
             coll.objects.link(ob)
 
 
+def _operator_message(exc: BaseException) -> str:
+    """The useful line of an importer's error: ``bpy.ops`` raises RuntimeError("Error: Python:
+    Traceback ... Exception: <message>\nLocation: .../ops.py:109") or ("Error: <message>")."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    lines = [ln for ln in lines if not ln.startswith("Location:")]
+    if not lines:
+        return type(exc).__name__
+    msg = lines[-1]
+    for prefix in ("Error:", "Python:", "Exception:"):
+        if msg.startswith(prefix):
+            msg = msg[len(prefix):].strip()
+    return msg or type(exc).__name__
+
+
+def _append_blend(path: Path) -> None:
+    """Append every object of a .blend file (with their data, actions, ...) to the current scene,
+    and take over the file's frame rate (as the BVH and FBX importers do): its actions are keyed in
+    frames of that rate."""
+    with bpy.data.libraries.load(str(path), link=False) as (src, dst):
+        dst.objects = list(src.objects)
+        # Appended in the same load, so the scene shares the appended objects (no duplicates).
+        dst.scenes = list(src.scenes[:1])
+    _link_appended(dst.objects)
+    scene = bpy.context.scene
+    for sc in dst.scenes:
+        if sc is None or sc == scene:
+            continue
+        scene.render.fps, scene.render.fps_base = sc.render.fps, sc.render.fps_base
+        collections = list(sc.collection.children_recursive)
+        bpy.data.scenes.remove(sc)
+        for coll in collections:
+            if coll.users == 0:
+                bpy.data.collections.remove(coll)
+
+
 def import_file(path: str | Path) -> list:
     """Import a file into the current scene and return the new objects."""
     path = Path(path)
@@ -47,14 +82,11 @@ def import_file(path: str | Path) -> list:
         elif suffix in (".glb", ".gltf"):
             _ok(bpy.ops.import_scene.gltf(filepath=str(path)), "import", path)
         else:
-            with bpy.data.libraries.load(str(path), link=False) as (src, dst):
-                dst.objects = list(src.objects)
-            _link_appended(dst.objects)
+            _append_blend(path)
     except FileFormatError:
         raise
     except Exception as exc:  # importer errors arrive as RuntimeError with a long text
-        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise FileFormatError(f"{path.name}: cannot import ({first})") from None
+        raise FileFormatError(f"{path.name}: cannot import ({_operator_message(exc)})") from None
     new = [ob for ob in bpy.data.objects if ob not in before]
     if suffix == ".bvh":
         for ob in new:
@@ -126,7 +158,35 @@ def export_file(path: str | Path, target_obj, meshes: list, frame_range: tuple[i
                                       export_format="GLB" if suffix == ".glb" else "GLTF_SEPARATE",
                                       export_animation_mode="ACTIVE_ACTIONS"), "export", path)
     else:
-        _select_only([target_obj])
+        _export_bvh(path, target_obj, frame_range)
+    return path
+
+
+_BVH_FROM_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+"""Blender world (Z up, front -Y) → BVH (Y up, front +Z): the inverse of the BVH importer's
+default ``axis_forward='-Z', axis_up='Y'``."""
+
+
+def _export_bvh(path: Path, target_obj, frame_range: tuple[int, int]) -> None:
+    """Blender's BVH exporter writes the armature's data space as it is and ignores the object
+    transform, so a Z-up rig came out lying on its back. Export a temporary copy whose bone data is
+    rotated into the Y-up BVH frame (object rotation included; units and root motion unchanged:
+    the copy shares the action, and pose channels are relative to the rotated rest bones)."""
+    from mathutils import Matrix
+
+    rot = np.array(target_obj.matrix_world.to_3x3().normalized())
+    conv = Matrix((_BVH_FROM_BLENDER @ rot).tolist()).to_4x4()
+    tmp_data = target_obj.data.copy()
+    tmp = target_obj.copy()
+    tmp.data = tmp_data
+    try:
+        bpy.context.scene.collection.objects.link(tmp)
+        tmp_data.transform(conv)
+        tmp.matrix_world = target_obj.matrix_world @ conv.inverted()
+        _select_only([tmp])
         _ok(bpy.ops.export_anim.bvh(filepath=str(path), frame_start=int(frame_range[0]),
                                     frame_end=int(frame_range[1])), "export", path)
-    return path
+    finally:
+        bpy.data.objects.remove(tmp)
+        bpy.data.armatures.remove(tmp_data)
+        _select_only([target_obj])

@@ -62,6 +62,8 @@ def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float
     scene_reader._check_armature(source_obj, "source")
     scene_reader._check_armature(target_obj, "target")
     _check_editable(target_obj, "target")
+    if source_obj == target_obj:
+        raise RigError(f"The source and the target are the same object '{source_obj.name}'; choose two different armatures")
     if source_mapping is not None:
         validate_mapping(source_mapping, scene_reader.bone_list(source_obj))
     if target_mapping is not None:

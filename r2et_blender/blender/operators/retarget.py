@@ -20,7 +20,7 @@ def _resolve(context, op) -> tuple:
         raise R2ETError(f"No object named '{op.target}'")
     active = context.view_layer.objects.active
     selected = [ob for ob in context.selected_objects if ob.type == "ARMATURE"]
-    if target is None and active is not None and active.type == "ARMATURE":
+    if target is None and active is not None and active.type == "ARMATURE" and active != source:
         target = active
     if source is None:
         others = [ob for ob in selected if ob != target]
@@ -28,7 +28,26 @@ def _resolve(context, op) -> tuple:
             source = others[0]
     if source is None or target is None:
         raise R2ETError("Choose a source and a target armature in the R²ET panel (or select the source, then the target)")
+    if source == target:
+        raise R2ETError(f"The source and the target are the same object '{source.name}'; choose two different armatures")
     return source, target
+
+
+def ready(context) -> bool:
+    """Whether the operator, run without arguments, finds a source and a target (the panel's
+    choice or the selection); used to enable the panel's button."""
+    try:
+        _resolve(context, _NO_ARGS)
+    except R2ETError:
+        return False
+    return True
+
+
+class _NoArgs:
+    source = target = ""
+
+
+_NO_ARGS = _NoArgs()
 
 
 class R2ET_OT_retarget(bpy.types.Operator):

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import bpy
 
+from ..operators.retarget import ready
+
 
 class R2ET_PT_retarget(bpy.types.Panel):
     bl_label = "R²ET Retargeting"
@@ -21,7 +23,7 @@ class R2ET_PT_retarget(bpy.types.Panel):
         layout.prop(settings, "copy_extras")
         row = layout.row()
         row.scale_y = 1.4
-        row.enabled = settings.source is not None and settings.target is not None
+        row.enabled = ready(context)  # the panel's choice, or else the selection
         row.operator("r2et.retarget", icon="ARMATURE_DATA")
         if settings.last_report:
             box = layout.box()
