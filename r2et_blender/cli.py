@@ -184,7 +184,11 @@ def run_mapping(args: argparse.Namespace) -> int:
     for joint in m.missing():
         print(f"  {joint:14s} (missing)")
     if args.save:
-        m.save(args.save)
+        try:
+            m.save(args.save)
+        except Exception as exc:
+            print(_error_line(Path(args.save), exc), file=err)
+            return 1
     return 0
 
 

@@ -79,6 +79,25 @@ def unpack(shared: Path, cache: Path, split: str) -> Path:
     return out
 
 
+def unpack_member(shared: Path, cache: Path, split: str, name: str) -> Path:
+    """Extract a single clip of an archive into the cache (without unpacking the rest)."""
+    folder = Path(cache) / "bandai" / ARCHIVES[split].split(".")[0]
+    out = folder / name
+    if (folder / ".unpacked").is_file() or out.is_file():
+        if out.is_file():
+            return out
+    archive = archive_dir(shared) / ARCHIVES[split]
+    folder.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(archive, "r:xz") as tar:
+        for member in tar:
+            if member.isfile() and Path(member.name).name == name:
+                tmp = out.with_suffix(".part")
+                tmp.write_bytes(tar.extractfile(member).read())
+                tmp.replace(out)
+                return out
+    raise FileNotFoundError(f"{name} is not in {archive.name}")
+
+
 def clips(shared: Path, cache: Path, splits=("train", "val"), limit: int | None = None) -> list[Clip]:
     """All clips of the given splits (sorted by name; ``limit`` keeps the first N per split)."""
     out = []

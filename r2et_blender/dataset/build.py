@@ -126,7 +126,7 @@ def build(shared: Path, cache: Path, *, limit: int | None = None, jobs: int = 2,
     all_clips = bandai.clips(shared, cache, splits, limit)
     template_path = next((c.path for c in all_clips if c.path.name == bandai.TEMPLATE_CLIP), None)
     if template_path is None:  # a subset without the template: take it from the training archive
-        template_path = bandai.unpack(shared, cache, "train") / bandai.TEMPLATE_CLIP
+        template_path = bandai.unpack_member(shared, cache, "train", bandai.TEMPLATE_CLIP)
     _, rig, arm = read_clip(template_path)
     _TEMPLATE = (_signature(arm), rig)
     template_key = _digest(_TEMPLATE[0], rig.alignment.round(6).tobytes())
