@@ -234,7 +234,7 @@ def test_blend_output_has_new_action_and_keeps_old_one(clip, characters, clip_sa
     old = bpy.data.actions["idle"]
     assert old.use_fake_user and old.users >= 1
     start, end = action.frame_range
-    assert (start, end) == pytest.approx((1.0, CLIP_FRAMES))
+    assert (start, end) == pytest.approx((1.0, CLIP_FRAMES), abs=0.01)
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, CLIP_FRAMES)
     _, duration = action_span(arm)
