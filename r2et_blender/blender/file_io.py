@@ -92,7 +92,35 @@ def import_file(path: str | Path) -> list:
         for ob in new:
             if ob.type == "ARMATURE":
                 _bvh_units(ob)
+    elif suffix == ".fbx":
+        for ob in new:
+            if ob.type == "ARMATURE":
+                _disconnect_bones(ob)
     return new
+
+
+def _disconnect_bones(ob) -> None:
+    """The FBX importer connects every bone whose head sits on its parent's tail (a layout choice,
+    not data of the file). A connected bone ignores its location channels, so a connected hips
+    (Unreal's ``pelvis`` under ``root``) lost the root motion: disconnect the bones of our own fresh
+    import (heads, tails, rolls and the pose are unchanged)."""
+    if not any(b.use_connect for b in ob.data.bones):
+        return
+    view_layer = bpy.context.view_layer
+    active = view_layer.objects.active
+    selected = [o for o in view_layer.objects if o.select_get()]
+    if active is not None and active.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    _select_only([ob])
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        for eb in ob.data.edit_bones:
+            eb.use_connect = False
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        for o in view_layer.objects:
+            o.select_set(o in selected)
+        view_layer.objects.active = active
 
 
 def _bvh_units(ob) -> None:

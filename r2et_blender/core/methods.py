@@ -77,6 +77,22 @@ def available_methods() -> list[str]:
     return list(_REGISTRY)
 
 
+PREFERRED = ("r2et", "copy")
+"""What ``auto`` picks: R²ET once its weights are installed (it registers itself), else Copy."""
+
+
+def resolve_method(name: str) -> tuple[str, str]:
+    """Resolve ``auto`` to the best available method. Returns (method name, note for the user)."""
+    if name != "auto":
+        get_method(name)
+        return name, ""
+    for candidate in PREFERRED:
+        if candidate in _REGISTRY:
+            note = "" if candidate == PREFERRED[0] else "no R²ET weights yet: using Copy"
+            return candidate, note
+    raise R2ETError("no retargeting method available")
+
+
 def get_method(name: str) -> RetargetMethod:
     try:
         factory = _REGISTRY[name]

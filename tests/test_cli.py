@@ -1,0 +1,271 @@
+"""The command line: ``python -m r2et_blender ...`` and ``blender -c r2et ...`` (``cli_command.execute``).
+
+Errors are exactly one ``error: <file>: ...`` line on stderr per failure with a non-zero exit code;
+in a batch one bad file does not stop the others. Blender's importer chatter may go to stdout.
+Format round trips are in ``test_file_formats.py``; this file reuses its helpers.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from test_file_formats import CLIP, FPS, error_lines, run_cli, save_character, stderr_lines, write_scene
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def inputs(bandai_clip, tmp_path_factory) -> SimpleNamespace:
+    """A real clip, a short copy of it, a character, and bad files of every kind."""
+    import bpy
+
+    d = tmp_path_factory.mktemp("cli_inputs")
+    clip = bandai_clip(CLIP)
+    ns = SimpleNamespace(clip=clip, dir=d)
+    # A second good source: the clip cut to its first 40 frames (the header says how many).
+    text = clip.read_text()
+    head, motion = text.split("MOTION", 1)
+    lines = motion.strip().splitlines()
+    frames = [ln for ln in lines[2:] if ln.strip()][:40]
+    ns.short = d / "short_bye.bvh"
+    ns.short.write_text(head + "MOTION\nFrames: 40\n" + lines[1] + "\n" + "\n".join(frames) + "\n")
+    ns.character = save_character(d / "hero.glb", convention="mixamo", rest="T")
+    # Not a BVH at all.
+    ns.corrupt = d / "broken.bvh"
+    ns.corrupt.write_text("this is not a motion file\n")
+    ns.unsupported = d / "motion.txt"
+    ns.unsupported.write_text("HIERARCHY\n")
+    ns.missing = d / "nowhere.bvh"
+    # A file without armature: a mesh only.
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_cube_add()
+    ns.no_armature = d / "cube.glb"
+    write_scene(ns.no_armature, [bpy.context.active_object])
+    # A source without animation: the (static) character itself, as FBX.
+    ns.static = save_character(d / "static.fbx", convention="ue", rest="T")
+    # A target that is no humanoid: a 3-bone chain.
+    bpy.ops.wm.read_homefile(use_empty=True)
+    arm = bpy.data.objects.new("chain", bpy.data.armatures.new("chain"))
+    bpy.context.scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(3):
+        eb = arm.data.edit_bones.new(f"bone{i}")
+        eb.head, eb.tail, eb.parent = (0, 0, i), (0, 0, i + 1), parent
+        parent = eb
+    bpy.ops.object.mode_set(mode="OBJECT")
+    ns.chain = d / "chain.blend"
+    write_scene(ns.chain, [arm])
+    return ns
+
+
+def _retarget(capsys, *args):
+    code = run_cli("retarget", *args)
+    cap = capsys.readouterr()
+    return code, cap.err
+
+
+def _single_error(err: str, name: str) -> str:
+    """The run failed with exactly one line on stderr: the error, naming the file."""
+    lines = stderr_lines(err)
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert name in lines[0], lines[0]
+    assert "Traceback" not in err
+    return lines[0]
+
+
+# ----------------------------------------------------------------------------------------------
+# retarget: success, batch, output paths
+
+
+def test_single_retarget_writes_output(inputs, tmp_path, capsys):
+    out = tmp_path / "result.glb"
+    code, err = _retarget(capsys, "--source", inputs.short, "--target", inputs.character, "--out", out,
+                          "--method", "copy", "--fps", FPS)
+    assert code == 0, err
+    assert out.is_file() and out.stat().st_size > 1000
+    assert error_lines(err) == []
+    assert any("short_bye.bvh" in ln and str(out) in ln for ln in stderr_lines(err))
+
+
+def test_batch_one_bad_file_does_not_stop_the_others(inputs, tmp_path, capsys):
+    out = tmp_path / "res_{source}.blend"
+    code, err = _retarget(capsys, "-s", inputs.clip, inputs.corrupt, inputs.short, "-t", inputs.character,
+                          "-o", out, "--fps", FPS, "-m", "copy_raw_root")
+    assert code == 1
+    written = sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".blend")
+    assert written == sorted([f"res_{Path(CLIP).stem}.blend", "res_short_bye.blend"])
+    errors = error_lines(err)
+    assert len(errors) == 1 and errors[0].startswith("error: broken.bvh:"), err
+    assert "not a BVH file" in errors[0]
+    assert "Traceback" not in err
+    assert "3/3" in err  # the progress bar got to the end
+
+
+def test_out_folder_and_format(inputs, tmp_path, capsys):
+    out = tmp_path / "results"
+    code, err = _retarget(capsys, "-s", inputs.short, "-t", inputs.character, "-o", out, "--format", "bvh",
+                          "--fps", FPS, "-q")
+    assert code == 0, err
+    assert (out / "short_bye_hero.bvh").is_file()
+    assert stderr_lines(err) == []  # -q: nothing but errors
+
+
+def test_placeholder_without_suffix_takes_the_format(inputs, tmp_path, capsys):
+    code, err = _retarget(capsys, "-s", inputs.short, "-t", inputs.character,
+                          "-o", tmp_path / "{target}-{source}", "--format", "fbx", "--fps", FPS, "-q")
+    assert code == 0, err
+    assert (tmp_path / "hero-short_bye.fbx").is_file()
+
+
+def test_out_file_with_several_sources_is_a_usage_error(inputs, tmp_path, capsys):
+    code, err = _retarget(capsys, "-s", inputs.clip, inputs.short, "-t", inputs.character,
+                          "-o", tmp_path / "one.blend")
+    assert code == 2
+    _single_error(err, "--out")
+    assert not any(tmp_path.iterdir())
+
+
+def test_same_output_for_several_sources_is_a_usage_error(inputs, tmp_path, capsys):
+    code, err = _retarget(capsys, "-s", inputs.clip, inputs.short, "-t", inputs.character,
+                          "-o", tmp_path / "{target}.glb")
+    assert code == 2
+    _single_error(err, "{source}")
+
+
+@pytest.mark.parametrize("bad", [["--out", "result.txt"], ["--method", "nope"]], ids=["suffix", "method"])
+def test_bad_options_are_usage_errors(inputs, tmp_path, capsys, bad):
+    args = ["-s", inputs.short, "-t", inputs.character, "-o", tmp_path / "r.blend", *bad]
+    if bad[0] == "--out":
+        args[-1] = tmp_path / bad[1]
+    code, err = _retarget(capsys, *args)
+    assert code == 2
+    _single_error(err, "result.txt" if bad[0] == "--out" else "nope")
+    assert not any(tmp_path.iterdir())
+
+
+def test_missing_required_option_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        run_cli("retarget", "--source", "a.bvh")
+    assert exc.value.code == 2
+    assert "--target" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------------------
+# one-line errors
+
+
+@pytest.mark.parametrize("kind, words", [
+    ("missing", "no such file"),
+    ("unsupported", "unsupported input format"),
+    ("corrupt", "cannot import"),
+    ("no_armature", "no armature"),
+    ("static", "no animated armature"),
+])
+def test_bad_source_is_one_error_line(inputs, tmp_path, capsys, kind, words):
+    src = getattr(inputs, kind)
+    code, err = _retarget(capsys, "-s", src, "-t", inputs.character, "-o", tmp_path / "r.blend", "--fps", FPS)
+    assert code == 1
+    line = _single_error(err, src.name)
+    assert words in line
+    assert line.count(src.name) == 1  # named once, not "x.bvh: x.bvh: ..."
+    assert not (tmp_path / "r.blend").exists()
+
+
+@pytest.mark.parametrize("kind, words", [
+    ("chain", "Cannot map rig"),
+    ("no_armature", "no armature"),
+    ("missing", "no such file"),
+])
+def test_bad_target_is_reported_once(inputs, tmp_path, capsys, kind, words):
+    """A bad target fails every source: one line for it, not one per source."""
+    tgt = getattr(inputs, kind)
+    code, err = _retarget(capsys, "-s", inputs.clip, inputs.short, "-t", tgt, "-o", tmp_path, "--fps", FPS)
+    assert code == 1
+    line = _single_error(err, tgt.name)
+    assert words in line
+    assert not any(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------------------------------------
+# other subcommands
+
+
+def test_methods_lists_copy_and_copy_raw_root(capsys):
+    assert run_cli("methods") == 0
+    names = [ln.split()[0] for ln in capsys.readouterr().out.splitlines() if ln.strip()]
+    assert "copy" in names and "copy_raw_root" in names
+
+
+def test_mapping_prints_preset_and_joints_and_saves(inputs, tmp_path, capsys):
+    from r2et_blender.core import skeleton as S
+    from r2et_blender.core.mapping import BoneMapping
+
+    saved = tmp_path / "mapping.json"
+    assert run_cli("mapping", inputs.clip, "--save", saved) == 0
+    out = capsys.readouterr().out
+    assert "preset: bandai_namco" in out
+    rows = {ln.split()[0]: ln.split()[1] for ln in out.splitlines() if ln.startswith("  ")}
+    assert rows["Hips"] == "Hips" and rows["LeftForeArm"] == "LowerArm_L"
+    assert set(rows) == set(S.JOINTS)
+    m = BoneMapping.load(saved)
+    assert m.preset == "bandai_namco"
+    assert m.joints == {j: b for j, b in rows.items() if b != "(missing)"}
+    assert json.loads(saved.read_text())["joints"]["Hips"] == "Hips"
+
+
+def test_mapping_errors(inputs, tmp_path, capsys):
+    assert run_cli("mapping", inputs.chain) == 1
+    _single_error(capsys.readouterr().err, "chain.blend")
+    assert run_cli("mapping", inputs.clip, "--save", tmp_path / "no" / "such" / "dir.json") == 1
+    _single_error(capsys.readouterr().err, "dir.json")
+
+
+# ----------------------------------------------------------------------------------------------
+# blender -c r2et
+
+
+def test_cli_command_execute(inputs, tmp_path, capsys):
+    from r2et_blender.blender import cli_command
+
+    out = tmp_path / "via_blender.fbx"
+    assert cli_command.execute(["retarget", "-s", str(inputs.short), "-t", str(inputs.character),
+                                "-o", str(out), "--fps", str(FPS), "-q"]) == 0
+    assert out.is_file()
+    assert cli_command.execute(["--help"]) == 0
+    assert "retarget" in capsys.readouterr().out
+    assert cli_command.execute(["retarget"]) == 2
+    assert cli_command.execute(["retarget", "-s", str(inputs.missing), "-t", str(inputs.character),
+                                "-o", str(tmp_path / "x.blend")]) == 1
+    _single_error(capsys.readouterr().err, inputs.missing.name)
+
+
+# ----------------------------------------------------------------------------------------------
+# a real process
+
+
+def test_subprocess_batch(inputs, tmp_path):
+    env = dict(os.environ)
+    env["BLENDER_USER_RESOURCES"] = str(tmp_path / "blender_user")
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "r2et_blender", "retarget", "--source", str(inputs.short), str(inputs.corrupt),
+         "--target", str(inputs.character), "--out", str(out), "--format", "glb", "--fps", str(FPS)],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert (out / "short_bye_hero.glb").is_file()
+    errors = error_lines(proc.stderr)
+    assert len(errors) == 1 and errors[0].startswith("error: broken.bvh: cannot import"), proc.stderr
+    assert "Traceback" not in proc.stderr  # Blender's traceback of the failed importer: stdout
+    others = [ln for ln in stderr_lines(proc.stderr) if not ln.startswith("error:")]
+    # Besides the error: the progress bar and one summary line per written file.
+    assert all("clip" in ln or ln.startswith("short_bye.bvh: copy:") for ln in others), proc.stderr
