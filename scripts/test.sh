@@ -6,57 +6,7 @@
 # runs pytest in a hermetic environment and exits with pytest's exit code.
 set -euo pipefail
 
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
-cd "$ROOT"
-
-VENV="$ROOT/.venv"
-VPY="$VENV/bin/python"
-STAMP="$VENV/.r2et-test-install.stamp"
-
-export PIP_NO_INPUT=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_PROGRESS_BAR=off
-
-log() { printf '[test.sh] %s\n' "$*" >&2; }
-die() { log "error: $*"; exit 2; }
-
-# --- virtual environment ------------------------------------------------------------------------
-if [ ! -x "$VPY" ]; then
-    BASE_PY=""
-    for cand in "${PYTHON:-}" python3.11 python3; do
-        [ -n "$cand" ] || continue
-        if command -v "$cand" >/dev/null 2>&1 &&
-            "$cand" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
-            BASE_PY="$cand"
-            break
-        fi
-    done
-    [ -n "$BASE_PY" ] || die "Python 3.11 is required (bpy 5.0.1 supports only 3.11); install python3.11 (with venv) or set PYTHON"
-    log "creating $VENV with $BASE_PY"
-    "$BASE_PY" -m venv "$VENV" </dev/null || die "could not create $VENV (is the python3.11-venv package installed?)"
-fi
-"$VPY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' ||
-    die "$VENV is not a Python 3.11 environment; remove it and rerun"
-
-# --- dependencies (skipped when the stamp matches) ----------------------------------------------
-want_stamp="$(cat pyproject.toml scripts/test.sh | sha256sum | cut -d' ' -f1)"
-have_stamp="$(cat "$STAMP" 2>/dev/null || true)"
-
-# The editable install must point at this checkout (a copied .venv would point elsewhere).
-# -P keeps the current directory off sys.path so only the installed package can be found.
-installed_here() {
-    local where
-    where="$("$VPY" -P -c 'import os, r2et_blender; print(os.path.dirname(os.path.realpath(r2et_blender.__file__)))' 2>/dev/null)" || return 1
-    [ "$where" = "$(realpath "$ROOT/r2et_blender")" ]
-}
-
-if [ "$want_stamp" != "$have_stamp" ] || ! installed_here; then
-    log "installing dependencies into $VENV (quiet; this can take a few minutes the first time)"
-    rm -f "$STAMP"
-    # Pinned torch first, so that no CUDA build of torch is pulled in by anything later.
-    "$VPY" -m pip install -q "torch==2.13.0" "bpy==5.0.1" "numpy>=1.26,<2" </dev/null
-    "$VPY" -m pip install -q -e ".[test]" </dev/null
-    installed_here || die "the editable install of r2et_blender does not point at $ROOT"
-    printf '%s\n' "$want_stamp" >"$STAMP"
-fi
+source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 
 # --- hermetic test environment ------------------------------------------------------------------
 TMP_ROOT="$(mktemp -d "${TMPDIR:-/tmp}/r2et-test.XXXXXX")"

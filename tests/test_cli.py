@@ -140,15 +140,26 @@ def test_same_output_for_several_sources_is_a_usage_error(inputs, tmp_path, caps
     _single_error(err, "{source}")
 
 
-@pytest.mark.parametrize("bad", [["--out", "result.txt"], ["--method", "nope"]], ids=["suffix", "method"])
-def test_bad_options_are_usage_errors(inputs, tmp_path, capsys, bad):
-    args = ["-s", inputs.short, "-t", inputs.character, "-o", tmp_path / "r.blend", *bad]
-    if bad[0] == "--out":
-        args[-1] = tmp_path / bad[1]
-    code, err = _retarget(capsys, *args)
+@pytest.mark.parametrize("out, method, name", [("result.txt", "copy", "result.txt"),
+                                               ("r.blend", "nope", "nope")], ids=["suffix", "method"])
+def test_bad_options_are_usage_errors(inputs, tmp_path, capsys, out, method, name):
+    code, err = _retarget(capsys, "-s", inputs.short, "-t", inputs.character, "-o", tmp_path / out,
+                          "-m", method)
     assert code == 2
-    _single_error(err, "result.txt" if bad[0] == "--out" else "nope")
+    _single_error(err, name)
     assert not any(tmp_path.iterdir())
+
+
+def test_progress_without_tqdm(inputs, tmp_path, capsys, monkeypatch):
+    """A stock Blender has no tqdm: plain [i/n] lines instead of the bar."""
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm -> ImportError
+    code, err = _retarget(capsys, "-s", inputs.short, inputs.missing, "-t", inputs.character,
+                          "-o", tmp_path, "--fps", FPS, "--no-extras")
+    assert code == 1
+    lines = stderr_lines(err)
+    assert "[1/2] short_bye.bvh" in lines and "[2/2] nowhere.bvh" in lines
+    assert len(error_lines(err)) == 1
+    assert (tmp_path / "short_bye_hero.blend").is_file()
 
 
 def test_missing_required_option_exits_2(capsys):
@@ -241,7 +252,8 @@ def test_cli_command_execute(inputs, tmp_path, capsys):
     assert out.is_file()
     assert cli_command.execute(["--help"]) == 0
     assert "retarget" in capsys.readouterr().out
-    assert cli_command.execute(["retarget"]) == 2
+    assert cli_command.execute(["retarget"]) == 2  # argparse's usage error, no SystemExit
+    assert "required" in capsys.readouterr().err
     assert cli_command.execute(["retarget", "-s", str(inputs.missing), "-t", str(inputs.character),
                                 "-o", str(tmp_path / "x.blend")]) == 1
     _single_error(capsys.readouterr().err, inputs.missing.name)
