@@ -108,8 +108,6 @@ def _load_target(file_io, target: Path):
 
 
 def run_retarget(args: argparse.Namespace) -> int:
-    import bpy
-
     from .blender import file_io, pipeline, scene_reader
     from .core.methods import get_method
 
