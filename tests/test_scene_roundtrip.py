@@ -174,3 +174,24 @@ def test_previous_action_kept_and_source_untouched(empty_scene):
     assert tgt.animation_data.action.name == report.action != "old_target_action"
     assert src.animation_data.action.name == "src_motion"
     assert len(bpy.data.actions) == n_actions + 1
+
+
+def test_connected_hips_gets_root_motion_on_its_parent(scene30):
+    """A hips bone connected to its parent cannot translate: the root motion goes to the parent."""
+    import bpy
+
+    from r2et_blender.blender import key_writer, scene_reader
+
+    arm, _ = rigs.build_character("ue", "A")
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    eb = arm.data.edit_bones
+    eb["root"].tail = eb["pelvis"].head
+    eb["pelvis"].use_connect = True
+    bpy.ops.object.mode_set(mode="OBJECT")
+    rig = scene_reader.read_rig(arm)
+    assert rig.connected[rig.bone_index("pelvis")]
+    result = _random_result(rig)
+    key_writer.write_result(arm, rig, result, action_name="connected", frame_start=1)
+    motion, _ = scene_reader.read_motion(arm, rig=rig, fps=30.0, extras=False)
+    _compare(motion, result, rig)

@@ -174,7 +174,13 @@ def export_file(path: str | Path, target_obj, meshes: list, frame_range: tuple[i
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = int(frame_range[0]), int(frame_range[1])
     if suffix == ".blend":
-        _ok(bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True), "save", path)
+        prefs = bpy.context.preferences.filepaths
+        versions = prefs.save_version
+        prefs.save_version = 0  # no .blend1 backup next to an overwritten output
+        try:
+            _ok(bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True), "save", path)
+        finally:
+            prefs.save_version = versions
         return path
     _select_only([target_obj, *meshes])
     if suffix == ".fbx":

@@ -58,8 +58,9 @@ def write_result(target_obj, rig: Rig, result: RetargetResult, *, action_name: s
     """Write ``result`` as a new action on ``target_obj`` (an armature read into ``rig``).
 
     Keys are placed by time: sample k lands on frame ``frame_start + k · scene_fps / result.fps``.
-    Bones driven by the result get rotation keys (the hips also location keys); every other bone
-    gets one key at its rest pose, so the shown pose is exactly the computed one.
+    Bones driven by the result get rotation keys (the hips, or its nearest unconnected ancestor
+    if the hips bone is connected, also location keys); every other bone gets one key at its rest
+    pose, so the shown pose is exactly the computed one.
     """
     basis, location, _, written = rig_mod.pose_from_result(
         rig, result.rotations, result.root_positions, result.extra_rotations)
@@ -67,7 +68,7 @@ def write_result(target_obj, rig: Rig, result: RetargetResult, *, action_name: s
     scene_fps = scene_fps or scene.render.fps / scene.render.fps_base
     t = result.num_frames
     frames = frame_start + np.arange(t) * (scene_fps / result.fps)
-    hips = rig.bone_names[rig.joint_bones[0]]
+    mover = rig.bone_names[rig_mod.root_motion_bone(rig)]
 
     ad = target_obj.animation_data or target_obj.animation_data_create()
     previous = ad.action
@@ -89,8 +90,8 @@ def write_result(target_obj, rig: Rig, result: RetargetResult, *, action_name: s
                 path, values = _rotation_channels(pb.rotation_mode, Q.identity((1,)))
                 for i in range(values.shape[1]):
                     keys += _fcurve(channelbag, f"{base}.{path}", i, name, rest, values[:, i])
-            loc = location if name == hips else np.zeros((1, 3))
-            loc_frames = frames if name == hips else rest
+            loc = location if name == mover else np.zeros((1, 3))
+            loc_frames = frames if name == mover else rest
             for i in range(3):
                 keys += _fcurve(channelbag, f"{base}.location", i, name, loc_frames, loc[:, i])
         if previous is not None:

@@ -43,7 +43,7 @@ def _check_editable(obj, role: str) -> None:
 
 def action_name_for(source_obj, target_obj) -> str:
     src = source_obj.animation_data.action.name if source_obj.animation_data and source_obj.animation_data.action else source_obj.name
-    return f"{src} → {target_obj.name}"
+    return f"{src.split(' → ')[0]} → {target_obj.name}"
 
 
 def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float | None = None,

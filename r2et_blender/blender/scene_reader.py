@@ -110,7 +110,7 @@ def read_rig(obj, *, mapping: mapping_mod.BoneMapping | None = None,
     return rig_mod.make_rig(
         obj.name, [b.name for b in bones], parents, rest, w, mapping.joints,
         rest_tails=tails, reference_pose=ref_pose, reference_world=ref_world,
-        reference_label=label, preset=mapping.preset,
+        reference_label=label, preset=mapping.preset, connected=[b.use_connect for b in bones],
     )
 
 
@@ -184,7 +184,8 @@ def _read_rig_with_reference(obj, bones, mapping, mats, worlds, frames) -> Rig:
     tails = np.array([list(b.tail_local) for b in bones], dtype=np.float64)
     rig = rig_mod.make_rig(obj.name, [b.name for b in bones], parents, rest, worlds[0], mapping.joints,
                            rest_tails=tails, reference_pose=mats, reference_world=worlds,
-                           reference_label="sampled frame", preset=mapping.preset)
+                           reference_label="sampled frame", preset=mapping.preset,
+                           connected=[b.use_connect for b in bones])
     if rig.reference.startswith("sampled frame "):
         rig.reference = f"frame {frames[int(rig.reference.rsplit(' ', 1)[1])]:g}"
     return rig

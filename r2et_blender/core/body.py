@@ -198,9 +198,17 @@ def _max_plane(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> 
     """(N,) max over facets of the signed plane distance ``n·x + d`` (≤ 0 inside a convex hull)."""
     n = len(points)
     out = np.empty(n)
-    step = max(1, _CHUNK_ELEMENTS // max(1, len(normals)))
+    if n == 0:
+        return out
+    # Homogeneous coordinates make each chunk one matrix product; chunks stay cache-sized.
+    planes = np.concatenate([normals.T, offsets[None]], axis=0)
+    step = max(1, (1 << 18) // max(1, len(normals)))
+    xh = np.empty((min(step, n), 4))
+    xh[:, 3] = 1.0
     for s in range(0, n, step):
-        out[s:s + step] = (points[s:s + step] @ normals.T + offsets).max(axis=1)
+        m = min(step, n - s)
+        xh[:m, :3] = points[s:s + m]
+        out[s:s + m] = (xh[:m] @ planes).max(axis=1)
     return out
 
 
@@ -298,17 +306,20 @@ def exact_outside_distance(points, part: PartMesh) -> np.ndarray:
     return out
 
 
-def _subdivide(tri: np.ndarray, max_radius: float) -> np.ndarray:
+def _subdivide(tri: np.ndarray, max_radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Split triangles (T, 3, 3) into four (edge midpoints) until each triangle's bounding radius
     about its centroid is at most ``max_radius``. The union of the triangles is unchanged, so
-    distances to it are too."""
-    done = []
+    distances to it are too. Returns the triangles and the index of the input triangle each came
+    from."""
+    origin = np.arange(len(tri))
+    done, done_origin = [], []
     for _ in range(32):
         c = tri.mean(axis=1)
         r = np.sqrt(((tri - c[:, None]) ** 2).sum(-1).max(axis=1))
         big = r > max_radius
         done.append(tri[~big])
-        tri = tri[big]
+        done_origin.append(origin[~big])
+        tri, origin = tri[big], origin[big]
         if not len(tri):
             break
         a, b, cc = tri[:, 0], tri[:, 1], tri[:, 2]
@@ -317,8 +328,49 @@ def _subdivide(tri: np.ndarray, max_radius: float) -> np.ndarray:
             np.stack([a, mab, mca], 1), np.stack([mab, b, mbc], 1),
             np.stack([mca, mbc, cc], 1), np.stack([mab, mbc, mca], 1),
         ])
+        origin = np.tile(origin, 4)
     done.append(tri)
-    return np.concatenate(done)
+    done_origin.append(origin)
+    return np.concatenate(done), np.concatenate(done_origin)
+
+
+def _vertex_neighbours(faces: np.ndarray, num_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Hull vertex graph along the triangle edges in CSR form: (indptr (H + 1,), neighbours)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.concatenate([e, e[:, ::-1]]), axis=0)  # sorted by the first column
+    deg = np.bincount(e[:, 0], minlength=num_vertices)
+    return np.concatenate([[0], np.cumsum(deg)]), np.ascontiguousarray(e[:, 1])
+
+
+def _support(u: np.ndarray, start: np.ndarray, verts: np.ndarray, graph) -> np.ndarray:
+    """(n,) support function max_v u·v of the hull for directions u (n, 3), by hill climbing on
+    the hull's vertex graph (CSR ``graph``) from the vertices ``start`` (n,), all points at once.
+    Exact: a vertex of a convex polytope whose edge neighbours do not increase a linear function
+    maximises it over the whole polytope (the polytope near the vertex is the cone spanned by
+    those edges)."""
+    indptr, nbrs = graph
+    cur = start.copy()
+    val = np.einsum("ij,ij->i", u, verts[cur])
+    active = np.arange(len(u))
+    tol = 1e-13 * max(1.0, float(np.abs(verts).max(initial=0.0)))
+    while len(active):
+        ca = cur[active]
+        cnt = indptr[ca + 1] - indptr[ca]  # every hull vertex has at least 3 neighbours
+        seg = np.cumsum(cnt) - cnt
+        flat = np.repeat(indptr[ca] - seg, cnt) + np.arange(int(cnt.sum()))
+        nb = nbrs[flat]
+        d = np.einsum("ij,ij->i", verts[nb], np.repeat(u[active], cnt, axis=0))
+        best = np.maximum.reduceat(d, seg)
+        move = best > val[active] + tol
+        # the first neighbour attaining the maximum in each moving segment
+        hit = np.flatnonzero(d == np.repeat(np.where(move, best, np.inf), cnt))
+        owner = np.searchsorted(seg, hit, side="right") - 1
+        owner, first = np.unique(owner, return_index=True)
+        moved = active[owner]
+        cur[moved] = nb[hit[first]]
+        val[moved] = best[owner]
+        active = moved
+    return val
 
 
 def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: float | None = None,
@@ -327,12 +379,12 @@ def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: fl
     beyond ``cap`` clamped to ``cap``.
 
     Candidates are the K nearest triangles by centroid (a k-d tree over the hull triangles,
-    subdivided so that none is larger than ``max_radius``); the best candidate distance U and
-    closest point c are certified exact by convexity: with u = (x − c) / U, the support plane
+    subdivided so that none is larger than ``max_radius``); the best candidate's distance U and
+    closest point c are then certified by convexity: with u = (x − c) / U, the support plane
     gives the lower bound L = u·x − max_v u·v ≤ distance ≤ U, and L = U exactly when c is the
-    nearest point of the hull. Points not certified (L < U − tol) are retried with 4× more
-    candidates, ending in brute force over all triangles, so the result is always exact
-    (to ``tol``).
+    nearest point of the hull (u is then in c's normal cone). Points not certified
+    (L < U − tol) are retried with 4× more candidates, ending in brute force over all triangles,
+    so the result is always exact (to ``tol``). No loop over points.
     """
     from scipy.spatial import cKDTree
 
@@ -345,8 +397,6 @@ def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: fl
     box_d = np.linalg.norm(np.maximum(np.maximum(lo - pts, pts - hi), 0.0), axis=1)
     todo = np.flatnonzero(box_d < cap)  # the box distance is a lower bound
     out[box_d >= cap] = cap
-    if len(todo) == 0:
-        return out
     near_box = todo[box_d[todo] <= 0.0]
     if len(near_box):  # only points in the bounding box can be inside
         inside = _max_plane(pts[near_box], part.normals, part.offsets) <= 0
@@ -355,34 +405,55 @@ def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: fl
         return out
     if max_radius is None:
         max_radius = 0.02 * float(np.max(hi - lo))
-    tris = _Triangles(_subdivide(part.triangles(), max_radius))
+    tri, tri_face = _subdivide(part.triangles(), max_radius)
+    tris = _Triangles(tri)
     tree = cKDTree(tris.centres)
-    verts = part.vertices
-    k = 16
+    graph = _vertex_neighbours(part.faces, len(part.vertices))
+    k = 8
     while len(todo):
         x = pts[todo]
         if k >= len(tris):
             out[todo] = np.minimum(_brute_force_surface_distance(x, tris), cap)
             break
         _, idx = tree.query(x, k=k)
-        p = np.repeat(x, k, axis=0)
-        c, d2 = tris.closest(p, idx.reshape(-1))
+        c, d2 = tris.closest(np.repeat(x, k, axis=0), idx.reshape(-1))
         d2 = d2.reshape(-1, k)
+        rows = np.arange(len(x))
         arg = np.argmin(d2, axis=1)
-        best = np.sqrt(d2[np.arange(len(x)), arg])
-        c = c.reshape(-1, k, 3)[np.arange(len(x)), arg]
+        best = np.sqrt(d2[rows, arg])
+        c = c.reshape(-1, k, 3)[rows, arg]
         u = (x - c) / np.maximum(best, 1e-300)[:, None]
-        # support-plane lower bound, chunked over points
-        lower = np.empty(len(x))
-        step = max(1, _CHUNK_ELEMENTS // max(1, len(verts)))
-        for s in range(0, len(x), step):
-            uu = u[s:s + step]
-            lower[s:s + step] = np.einsum("ij,ij->i", uu, x[s:s + step]) - (uu @ verts.T).max(axis=1)
+        start = part.faces[tri_face[idx[rows, arg]], 0]
+        lower = np.einsum("ij,ij->i", u, x) - _support(u, start, part.vertices, graph)
         ok = (lower >= best - tol) | (best <= tol) | (lower >= cap)
         out[todo[ok]] = np.minimum(best[ok], cap)
         todo = todo[~ok]
         k *= 4
     return out
+
+
+def _inside_grid(origin: np.ndarray, voxel: np.ndarray, res: int, mesh: PartMesh,
+                 block: int = 4) -> np.ndarray:
+    """(R, R, R) exact inside distances at the grid nodes (:func:`exact_inside_distance`).
+
+    Nodes are grouped in blocks of ``block``³; the max plane distance S is 1-Lipschitz, so a
+    block whose centre has S greater than the block's half-diagonal lies wholly outside the hull
+    (value 0) and is skipped."""
+    nb = -(-res // block)
+    starts = np.arange(nb) * block
+    stops = np.minimum(starts + block, res) - 1
+    centre_idx, half_idx = (starts + stops) / 2, (stops - starts) / 2
+    axes = [origin[a] + voxel[a] * centre_idx for a in range(3)]
+    cg = np.stack([c.reshape(-1) for c in np.meshgrid(*axes, indexing="ij")], axis=1)
+    hg = np.stack([c.reshape(-1) for c in np.meshgrid(*[voxel[a] * half_idx for a in range(3)],
+                                                         indexing="ij")], axis=1)
+    maybe = (_max_plane(cg, mesh.normals, mesh.offsets) <= np.linalg.norm(hg, axis=1)).reshape(nb, nb, nb)
+    b = np.arange(res) // block
+    node_mask = maybe[b[:, None, None], b[None, :, None], b[None, None, :]].reshape(-1)
+    out = np.zeros(res ** 3)
+    nodes = _grid_nodes(origin, voxel, res)[node_mask]
+    out[node_mask] = np.maximum(0.0, -_max_plane(nodes, mesh.normals, mesh.offsets))
+    return out.reshape(res, res, res)
 
 
 # ----------------------------------------------------------------------------- fields
@@ -517,8 +588,7 @@ def build_body_fields(character_like, faces=None, weights=None, tpose_positions=
         # voxel v = (ext + 2 m) / (R - 1), m = t + v  =>  v = (ext + 2 t) / (R - 3).
         v_in = ext / (res - 3)
         in_voxel[p], in_origin[p] = v_in, lo - v_in
-        nodes = _grid_nodes(in_origin[p], v_in, res)
-        inside[p] = exact_inside_distance(nodes, mesh).reshape(res, res, res)
+        inside[p] = _inside_grid(in_origin[p], v_in, res, mesh)
         v_out = (ext + 2 * truncation) / (res - 3)
         out_voxel[p], out_origin[p] = v_out, lo - truncation - v_out
         caps[p] = truncation + float(np.linalg.norm(v_out))

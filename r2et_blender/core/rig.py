@@ -124,6 +124,7 @@ def make_rig(
     reference_world: np.ndarray | None = None,
     reference_label: str = "pose",
     preset: str | None = None,
+    connected: Sequence[bool] | None = None,
 ) -> Rig:
     """Build a :class:`Rig` and its T-pose alignment.
 
@@ -199,6 +200,7 @@ def make_rig(
         mapping={k: v for k, v in mapping.items() if k in J},
         preset=preset,
         reference=label,
+        connected=None if connected is None else np.asarray(connected, dtype=bool),
     )
 
 
@@ -248,11 +250,12 @@ def pose_from_result(rig: Rig, rotations: np.ndarray, root_positions: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Bone poses that realise canonical rotations on a rig (the inverse of :func:`motion_from_pose`).
 
-    Returns ``(basis, hips_location, pose_rotations, written)``: (T, B, 4) local rotations for
+    Returns ``(basis, root_location, pose_rotations, written)``: (T, B, 4) local rotations for
     Blender's ``rotation_quaternion`` (relative to each bone's rest, in its parent's posed frame);
-    (T, 3) the hips bone's ``location`` (its rest frame, armature units); (T, B, 4) the resulting
-    canonical world orientations; (B,) bool, bones driven by the motion (the others stay at rest).
-    Assumes the usual inheritance (rotation and location inherited from the parent).
+    (T, 3) the ``location`` of the root-motion bone (:func:`root_motion_bone`, in its rest frame,
+    armature units); (T, B, 4) the resulting canonical world orientations; (B,) bool, bones
+    driven by the motion (the others stay at rest). Assumes the usual inheritance (rotation and
+    location inherited from the parent).
     """
     extra_rotations = extra_rotations or {}
     world22, _ = kinematics.forward_kinematics(rotations, np.zeros((S.NUM_JOINTS, 3)))
@@ -284,10 +287,31 @@ def pose_from_result(rig: Rig, rotations: np.ndarray, root_positions: np.ndarray
         rel = Q.inverse(rr[b]) if p < 0 else Q.multiply(Q.multiply(Q.inverse(rr[b]), rr[p]), Q.inverse(pose[:, p]))
         basis[:, b] = Q.multiply(rel, pose[:, b])
     hips = rig.joint_bones[0]
+    mover = root_motion_bone(rig)
     arm_from_world = np.linalg.inv(rig.world_from_armature)
-    heads_arm = np.c_[root_positions, np.ones(t)] @ arm_from_world.T
-    location = (heads_arm @ np.linalg.inv(rig.rest_matrices[hips]).T)[:, :3]
+    heads_arm = (np.c_[root_positions, np.ones(t)] @ arm_from_world.T)[:, :3]
+    # The mover keeps its rest orientation (it is the hips or an unposed ancestor of it), so the
+    # hips head moves by the mover's displacement: loc = R_rest⁻¹ (head − rest head of the hips).
+    rest_rot = rig.rest_matrices[mover][:3, :3]
+    location = (heads_arm - rig.rest_matrices[hips][:3, 3]) @ rest_rot
     return Q.normalize(basis), location, Q.normalize(pose), written
+
+
+def root_motion_bone(rig: Rig) -> int:
+    """The bone that carries root translation: the hips, or if the hips bone is connected to its
+    parent (it cannot translate), its nearest unconnected ancestor. Raises RigError if none."""
+    b = int(rig.joint_bones[0])
+    if rig.connected is None:
+        return b
+    hips = b
+    while rig.connected[b]:
+        b = int(rig.parents[b])
+        if b < 0:
+            raise RigError(f"'{rig.name}': the hips bone '{rig.bone_names[hips]}' and all its parents are "
+                           "connected bones, which cannot move; disconnect the hips to receive root motion")
+    if b != hips and rig.joint_bones.tolist().count(b):
+        raise RigError(f"'{rig.name}': the hips bone is connected to a mapped bone; it cannot receive root motion")
+    return b
 
 
 def tpose_vertices(rig: Rig, vertices: np.ndarray, weights: np.ndarray) -> np.ndarray:

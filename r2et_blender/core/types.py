@@ -54,6 +54,9 @@ class Rig:
     tpose_offsets: np.ndarray
     """(22, 3) canonical T-pose offsets (joint relative to its parent; entry 0 = the hips'
     reference position in the world), metres."""
+    connected: np.ndarray | None = None
+    """(B,) bool: bones attached to their parent's tail (Blender ``use_connect``): they cannot
+    translate, so root motion goes to the nearest unconnected ancestor."""
     tpose_positions: np.ndarray = field(default_factory=lambda: np.zeros((skeleton.NUM_JOINTS, 3)))
     """(22, 3) canonical T-pose joint positions (hips at its reference position), metres."""
     mapping: dict[str, str] = field(default_factory=dict)
