@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--no-extras", action="store_true", help="do not copy bones outside the 22 (fingers, ...)")
     rt.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     sub.add_parser("methods", help="list the retargeting methods")
+    for name, (_, text) in SUBPROGRAMS.items():
+        sub.add_parser(name, help=text, add_help=False)
     mp = sub.add_parser("mapping", help="show the detected bone mapping of a rig file")
     mp.add_argument("file")
     mp.add_argument("--save", metavar="JSON", help="write the mapping to a JSON file")
@@ -190,7 +192,20 @@ def run_mapping(args: argparse.Namespace) -> int:
     return 0
 
 
+SUBPROGRAMS = {
+    "demo": ("demo", "the embedded default: demo motion onto a bundled bulky character"),
+    "dataset": ("dataset.build", "build the training/validation cache from ../shared"),
+}
+"""Subcommands that own their whole argument list (``r2et demo --help`` shows theirs)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in SUBPROGRAMS:
+        import importlib
+
+        module = importlib.import_module(f".{SUBPROGRAMS[argv[0]][0]}", __package__)
+        return module.main(argv[1:])
     args = build_parser().parse_args(argv)
     if args.command == "methods":
         from .core.methods import available_methods, get_method
