@@ -1,0 +1,133 @@
+"""``python -m r2et_blender bench``: the benchmark on files or on the dataset cache.
+
+  bench --motions M.bvh ... --characters C.glb ... --out DIR [--pairs all|PAIRS.json] [--methods copy,copy_raw_root]
+  bench --split val --out DIR            # cached validation motions × the bundled validation characters
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import report, runner
+
+DEFAULT_METHODS = "copy,copy_raw_root"
+
+
+def load_file_characters(paths: list[Path]) -> list[runner.BenchCharacter]:
+    from ..dataset.characters import read_character_file
+
+    out = []
+    for p in paths:
+        ch = read_character_file(p)
+        ch.name = p.stem
+        card = p.with_suffix(".json")
+        split = ""
+        if card.is_file():
+            split = {"train": "seen", "val": "unseen"}.get(json.loads(card.read_text()).get("split", ""), "")
+        out.append(runner.bench_character(ch, split, p))
+    return out
+
+
+def load_file_motions(paths: list[Path], fps: float = 30.0) -> list[runner.BenchMotion]:
+    import bpy
+
+    from ..blender import file_io, scene_reader
+
+    out = []
+    for p in paths:
+        bpy.ops.wm.read_homefile(use_empty=True)
+        arm = file_io.pick_armature(file_io.import_file(p), role="source", path=p)
+        motion, _ = scene_reader.read_motion(arm, fps=fps, extras=False)
+        motion.name = p.stem
+        out.append(runner.BenchMotion(p.stem, "", motion))
+    return out
+
+
+def load_cached_motions(cache: Path, split: str) -> list[runner.BenchMotion]:
+    """Evaluation windows of a cached split, integrated back to world root motion."""
+    from ..core import root_motion
+    from ..core.types import Motion
+
+    path = Path(cache) / "dataset" / f"{split}.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: run `python -m r2et_blender dataset` first")
+    label = {"train": "seen", "val": "unseen"}[split]
+    out = []
+    with np.load(path) as z:
+        starts = np.concatenate([[0], np.cumsum(z["clip_lengths"])[:-1]])
+        clip_of = np.searchsorted(starts, z["eval_windows"], side="right") - 1
+        for s, c in zip(z["eval_windows"], clip_of):
+            sl = slice(int(s), int(s) + runner.WINDOW)
+            offsets = z["offsets"][c].astype(np.float64)
+            fm = root_motion.FacingMotion(z["rotations"][sl].astype(np.float64), z["velocity"][sl].astype(np.float64),
+                                          offsets[0].copy(), 0.0)
+            rot, pos = root_motion.from_facing(fm)
+            name = f"{z['clip_names'][c]}@{int(s - starts[c])}"
+            out.append(runner.BenchMotion(name, label, Motion(name, rot, pos, 30.0, offsets)))
+    return out
+
+
+def bundled_characters(split: str) -> list[Path]:
+    from ..demo import CHARACTERS
+
+    files = sorted(CHARACTERS.glob("*.glb"))
+    if split == "all":
+        return files
+    return [f for f in files if json.loads(f.with_suffix(".json").read_text()).get("split") == split]
+
+
+def main(argv=None) -> int:
+    from ..dataset import bandai
+
+    ap = argparse.ArgumentParser(prog="r2et bench", description="Benchmark retargeting methods (Table 1 measures).")
+    ap.add_argument("--motions", type=Path, nargs="+", help="motion files (.bvh/.fbx/.glb/.blend)")
+    ap.add_argument("--characters", type=Path, nargs="+", help="character files with skinned meshes")
+    ap.add_argument("--split", choices=("val", "train"), help="use the cached dataset split's motions instead of files")
+    ap.add_argument("--character-split", choices=("val", "train", "all"), default="val",
+                    help="bundled characters to use with --split (default: the unseen validation cast)")
+    ap.add_argument("--cache", type=Path, default=bandai.default_cache())
+    ap.add_argument("--pairs", default="all", help="'all' ordered pairs A≠B, or a JSON file [[A, B], ...]")
+    ap.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
+    ap.add_argument("--max-windows", type=int, default=None, help="evaluate at most N windows (evenly spread)")
+    ap.add_argument("--frame-step", type=int, default=2, help="mesh measures on every N-th frame")
+    ap.add_argument("--no-render", action="store_true", help="skip the rendered contact sheet")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        if args.split:
+            motions = load_cached_motions(args.cache, args.split)
+            char_files = args.characters or bundled_characters(args.character_split)
+        else:
+            if not args.motions or not args.characters:
+                ap.error("give --motions and --characters, or --split")
+            motions = load_file_motions(args.motions)
+            char_files = args.characters
+        characters = load_file_characters(char_files)
+        pairs = None if args.pairs == "all" else [tuple(p) for p in json.loads(Path(args.pairs).read_text())]
+        results = runner.evaluate(motions, characters, [m.strip() for m in args.methods.split(",") if m.strip()],
+                                  pairs=pairs, frame_step=args.frame_step, max_windows=args.max_windows,
+                                  progress=not args.quiet)
+    except Exception as exc:
+        print(f"error: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}", file=sys.stderr)
+        return 1
+    results["wall_seconds"] = time.perf_counter() - t0
+    runner.write_json(results, args.out)
+    (args.out / "results.md").write_text(report.markdown(results))
+    report.plots(results, args.out)
+    if not args.no_render:
+        from .render import render_trace_sheet
+
+        try:
+            render_trace_sheet(results, characters, motions, args.out)
+        except Exception as exc:  # the numbers stand without the picture
+            print(f"warning: contact sheet not rendered: {str(exc).splitlines()[0]}", file=sys.stderr)
+    print(report.table(results))
+    print(f"wrote {args.out / 'results.json'}, results.md and plots in {results['wall_seconds']:.0f} s")
+    return 0

@@ -1,0 +1,196 @@
+"""Benchmark runner: for each motion window and ordered character pair (A, B), A performs the
+motion (Copy onto A), then each method retargets A's performance onto B; the measures of
+:mod:`r2et_blender.core.metrics` are pooled per method, per pair and per split
+(seen/unseen character × seen/unseen motion).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core import kinematics, metrics
+from ..core import methods as methods_mod
+from ..core.methods import Copy
+from ..core.types import Character, Motion
+
+WINDOW = 120
+
+
+@dataclass
+class BenchCharacter:
+    name: str
+    split: str                      # "seen" / "unseen" / "" (user files)
+    character: Character
+    geo: metrics.BodyGeometry
+    file: Path | None = None
+
+
+@dataclass
+class BenchMotion:
+    name: str
+    split: str
+    motion: Motion
+
+
+def bench_character(ch: Character, split: str = "", file: Path | None = None) -> BenchCharacter:
+    if not ch.has_mesh:
+        raise ValueError(f"character '{ch.name}' has no skinned mesh: the benchmark needs one")
+    return BenchCharacter(ch.name, split, ch, metrics.BodyGeometry.of(ch.vertices, ch.faces, ch.weights, ch.offsets), file)
+
+
+def windows_of(motion: Motion, size: int = WINDOW) -> list[Motion]:
+    """Non-overlapping windows of ``size`` frames (a shorter motion is one window)."""
+    t = motion.num_frames
+    starts = list(range(0, t - size + 1, size)) or [0]
+    out = []
+    for s in starts:
+        e = min(s + size, t)
+        out.append(Motion(name=f"{motion.name}@{s}", rotations=motion.rotations[s:e],
+                          root_positions=motion.root_positions[s:e], fps=motion.fps, offsets=motion.offsets))
+    return out
+
+
+def _split_key(b: BenchCharacter, m: BenchMotion) -> str:
+    return f"{b.split or 'any'} character / {m.split or 'any'} motion"
+
+
+@dataclass
+class _Acc:
+    """Running sums of one method on one group."""
+
+    frames: int = 0
+    mesh_frames: int = 0
+    inside: dict = field(default_factory=dict)
+    counted: dict = field(default_factory=dict)
+    contact: list = field(default_factory=list)
+    semantic: float = 0.0
+    mse: float = 0.0
+    local_mse: float = 0.0
+    jitter: float = 0.0
+    jitter_copy: float = 0.0
+    skate: float = 0.0
+    seconds: float = 0.0
+    windows: int = 0
+
+    def add(self, *, frames, mesh, sem, mse, lmse, jit, jit_copy, skate, seconds, contact):
+        self.frames += frames
+        self.windows += 1
+        n = len(next(iter(mesh.inside.values())))
+        self.mesh_frames += n
+        for k, v in mesh.inside.items():
+            self.inside[k] = self.inside.get(k, 0.0) + float(v.sum())
+            self.counted[k] = self.counted.get(k, 0) + mesh.counted[k] * n
+        self.contact.extend(contact)
+        self.semantic += sem * frames
+        self.mse += mse * frames
+        self.local_mse += lmse * frames
+        self.jitter += jit * frames
+        self.jitter_copy += jit_copy * frames
+        self.skate += skate * frames
+        self.seconds += seconds
+
+    def summary(self) -> dict:
+        f = max(self.frames, 1)
+        total_in = sum(self.inside.values())
+        total_n = max(sum(self.counted.values()), 1)
+        c = np.array(self.contact, dtype=np.float64)
+        return {
+            "penetration_pct": 100.0 * total_in / total_n,
+            "penetration_by_limb_pct": {k: 100.0 * self.inside[k] / max(self.counted[k], 1) for k in self.inside},
+            "contact_cm": float(c.mean()) if len(c) else None,
+            "contact_kept_pct": float(100.0 * (c <= metrics.CONTACT_CM).mean()) if len(c) else None,
+            "contact_samples": int(len(c)),
+            "semantic_x1000": self.semantic / f,
+            "mse": self.mse / f,
+            "local_mse": self.local_mse / f,
+            "jitter": self.jitter / f,
+            "jitter_vs_copy": (self.jitter / self.jitter_copy) if self.jitter_copy > 0 else None,
+            "foot_skate_cm_per_frame": self.skate / f,
+            "fps": self.frames / self.seconds if self.seconds > 0 else None,
+            "seconds": self.seconds,
+            "frames": self.frames,
+            "mesh_frames": self.mesh_frames,
+            "windows": self.windows,
+        }
+
+
+def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], method_names: list[str], *,
+             pairs: list[tuple[str, str]] | None = None, frame_step: int = 2, max_windows: int | None = None,
+             progress: bool = True, extra_methods: dict | None = None, trace: bool = True) -> dict:
+    """Run the benchmark; returns a JSON-ready dict (see :func:`write_results`)."""
+    from tqdm import tqdm
+
+    by_name = {c.name: c for c in characters}
+    if pairs is None:
+        pairs = [(a.name, b.name) for a in characters for b in characters if a.name != b.name]
+    for a, b in pairs:
+        if a not in by_name or b not in by_name:
+            raise ValueError(f"pair ({a}, {b}) names a character that is not loaded")
+    extra_methods = dict(extra_methods or {})
+    methods = {m: (extra_methods[m] if m in extra_methods else methods_mod.get_method(m)) for m in method_names}
+    wins = [(bm, w) for bm in motions for w in windows_of(bm.motion)]
+    if max_windows is not None and len(wins) > max_windows:
+        pick = np.linspace(0, len(wins) - 1, max_windows).round().astype(int)
+        wins = [wins[i] for i in sorted(set(pick))]
+    acc: dict[str, dict[str, _Acc]] = {m: {} for m in methods}
+    traces = {}
+    copy = Copy()
+    bar = tqdm(total=len(wins) * len(pairs), unit="window·pair", desc="benchmark", disable=not progress)
+    for bm, win in wins:
+        for a_name, b_name in pairs:
+            A, B = by_name[a_name], by_name[b_name]
+            perf = copy.retarget(win, A.character)
+            perf_motion = Motion(name=win.name, rotations=perf.rotations, root_positions=perf.root_positions,
+                                 fps=win.fps, offsets=A.character.offsets)
+            frames = np.arange(0, perf_motion.num_frames, frame_step)
+            posed_a, pos_a = metrics.pose_mesh(A.geo, perf_motion.rotations, perf_motion.root_positions, A.character.offsets)
+            mesh_a = metrics.mesh_measures(A.geo, posed_a, frames)
+            touching = {k: v <= metrics.CONTACT_CM for k, v in mesh_a.hand_distance.items()}
+            ref = copy.retarget(perf_motion, B.character)
+            pos_ref = kinematics.forward_kinematics(ref.rotations, B.character.offsets, root_position=ref.root_positions)[1]
+            h = B.character.height
+            jit_copy = metrics.jitter(pos_ref, h)
+            groups = ["all", _split_key(B, bm), f"pair {a_name} → {b_name}"]
+            for name, method in methods.items():
+                t0 = time.perf_counter()
+                res = method.retarget(perf_motion, B.character)
+                dt = time.perf_counter() - t0
+                posed_b, pos_b = metrics.pose_mesh(B.geo, res.rotations, res.root_positions, B.character.offsets)
+                mesh_b = metrics.mesh_measures(B.geo, posed_b, frames)
+                contact = [mesh_b.hand_distance[k][i] for k in touching for i in np.flatnonzero(touching[k])]
+                values = dict(
+                    frames=res.num_frames, mesh=mesh_b, sem=metrics.semantic_error(pos_a, pos_b),
+                    mse=metrics.mse(pos_b, pos_ref, h), lmse=metrics.mse(pos_b, pos_ref, h, local=True),
+                    jit=metrics.jitter(pos_b, h), jit_copy=jit_copy, skate=metrics.foot_skate(pos_b),
+                    seconds=dt, contact=contact,
+                )
+                for g in groups:
+                    acc[name].setdefault(g, _Acc()).add(**values)
+                if trace and not traces.get(name):
+                    traces[name] = {"window": win.name, "pair": [a_name, b_name],
+                                    "left_hand_height_m": pos_b[:, 17, 1].tolist(),
+                                    "source_left_hand_height_m": pos_a[:, 17, 1].tolist(),
+                                    "contact_frames": [int(f) for f in frames[touching["left"]]]}
+            bar.update(1)
+    bar.close()
+    return {
+        "methods": {m: {g: a.summary() for g, a in groups.items()} for m, groups in acc.items()},
+        "characters": {c.name: {"split": c.split, "height_m": c.character.height,
+                                "file": str(c.file) if c.file else None} for c in characters},
+        "motions": [{"name": m.name, "split": m.split, "frames": m.motion.num_frames} for m in motions],
+        "pairs": [list(p) for p in pairs],
+        "windows": len(wins),
+        "frame_step": frame_step,
+        "traces": traces,
+    }
+
+
+def write_json(results: dict, out: Path) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "results.json"
+    path.write_text(json.dumps(results, indent=1))
+    return path
