@@ -195,6 +195,7 @@ def run_mapping(args: argparse.Namespace) -> int:
 SUBPROGRAMS = {
     "demo": ("demo", "the embedded default: demo motion onto a bundled bulky character"),
     "dataset": ("dataset.build", "build the training/validation cache from ../shared"),
+    "bench": ("bench.cli", "benchmark methods on motions × characters (Table 1 measures)"),
 }
 """Subcommands that own their whole argument list (``r2et demo --help`` shows theirs)."""
 

@@ -19,6 +19,8 @@ Fields the builder writes (the ``measured`` block and the provenance)::
     measured.torso_width_m       widest extent in X (left-right) of the torso vertices, canonical
                                  T-pose; torso vertices are those whose largest skin weight (merged
                                  onto the 22 canonical joints) is on Hips, Spine, Spine1 or Spine2
+                                 and whose weight on LeftShoulder, LeftArm, RightShoulder and
+                                 RightArm together is below 0.1 (this leaves out the armpit skin)
     measured.torso_width_ratio   torso_width_m / height_m
     measured.vertices, .faces    mesh size (faces are triangles)
     measured.bones               bones in the armature
@@ -49,6 +51,11 @@ SPLITS: tuple[str, ...] = ("train", "val")
 RESTS: tuple[str, ...] = ("T", "A")
 TORSO_JOINTS: tuple[int, ...] = skeleton.VERTEX_SETS["body"]
 """Hips, Spine, Spine1, Spine2: the joints whose dominant vertices make the torso."""
+ARM_ROOT_JOINTS: tuple[int, ...] = tuple(skeleton.JOINT_INDEX[n] for n in (
+    "LeftShoulder", "LeftArm", "RightShoulder", "RightArm"))
+TORSO_MAX_ARM_WEIGHT = 0.1
+"""Torso vertices carry less than this weight on the shoulders and upper arms: the armpit skin,
+which the arms carry outwards in the T-pose, would measure the shoulders rather than the trunk."""
 
 INPUT_FIELDS: tuple[str, ...] = ("name", "split", "rest", "description", "phenotype", "local_changes")
 FIELD_ORDER: tuple[str, ...] = (*INPUT_FIELDS, "measured", "anny", "file", "licence")
@@ -129,7 +136,7 @@ def body_measurements(vertices: np.ndarray, weights: np.ndarray) -> dict[str, fl
     v = np.asarray(vertices, dtype=np.float64)
     w = np.asarray(weights)
     height = float(np.ptp(v[:, 1]))
-    torso = np.isin(np.argmax(w, axis=1), TORSO_JOINTS)
+    torso = np.isin(np.argmax(w, axis=1), TORSO_JOINTS) & (w[:, ARM_ROOT_JOINTS].sum(axis=1) < TORSO_MAX_ARM_WEIGHT)
     if not torso.any():
         raise ValueError("no vertex is dominated by the torso joints")
     width = float(np.ptp(v[torso, 0]))
@@ -192,7 +199,9 @@ The output is deterministic for a given card, anny version and Blender version.
 Taken on the character as read back by `read_character` (canonical T-pose, Y-up): **height** is
 the vertical extent of the mesh; **torso width** is the widest left-right extent of the vertices
 whose largest skin weight (merged onto the 22 canonical joints) is on Hips, Spine, Spine1 or
-Spine2; the **ratio** is width / height.
+Spine2 and that have less than 0.1 of their weight on the shoulders and upper arms (LeftShoulder,
+LeftArm, RightShoulder, RightArm: this leaves out the armpit skin, which the T-pose carries
+outwards with the arms); the **ratio** is width / height.
 
 ## The cast
 """

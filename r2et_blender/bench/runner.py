@@ -141,15 +141,20 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
     copy = Copy()
     bar = tqdm(total=len(wins) * len(pairs), unit="window·pair", desc="benchmark", disable=not progress)
     for bm, win in wins:
+        performances = {}  # A's performance and its contacts depend on the window and A only
         for a_name, b_name in pairs:
             A, B = by_name[a_name], by_name[b_name]
-            perf = copy.retarget(win, A.character)
-            perf_motion = Motion(name=win.name, rotations=perf.rotations, root_positions=perf.root_positions,
-                                 fps=win.fps, offsets=A.character.offsets)
-            frames = np.arange(0, perf_motion.num_frames, frame_step)
-            posed_a, pos_a = metrics.pose_mesh(A.geo, perf_motion.rotations, perf_motion.root_positions, A.character.offsets)
-            mesh_a = metrics.mesh_measures(A.geo, posed_a, frames)
-            touching = {k: v <= metrics.CONTACT_CM for k, v in mesh_a.hand_distance.items()}
+            frames = np.arange(0, win.num_frames, frame_step)
+            if a_name not in performances:
+                perf = copy.retarget(win, A.character)
+                perf_motion = Motion(name=win.name, rotations=perf.rotations, root_positions=perf.root_positions,
+                                     fps=win.fps, offsets=A.character.offsets)
+                posed_a, pos_a = metrics.pose_mesh(A.geo, perf_motion.rotations, perf_motion.root_positions,
+                                                   A.character.offsets)
+                mesh_a = metrics.mesh_measures(A.geo, posed_a, frames)
+                performances[a_name] = (perf_motion, pos_a,
+                                        {k: v <= metrics.CONTACT_CM for k, v in mesh_a.hand_distance.items()})
+            perf_motion, pos_a, touching = performances[a_name]
             ref = copy.retarget(perf_motion, B.character)
             pos_ref = kinematics.forward_kinematics(ref.rotations, B.character.offsets, root_position=ref.root_positions)[1]
             h = B.character.height
@@ -160,7 +165,7 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
                 res = method.retarget(perf_motion, B.character)
                 dt = time.perf_counter() - t0
                 posed_b, pos_b = metrics.pose_mesh(B.geo, res.rotations, res.root_positions, B.character.offsets)
-                mesh_b = metrics.mesh_measures(B.geo, posed_b, frames)
+                mesh_b = metrics.mesh_measures(B.geo, posed_b, frames, hands_at=touching)
                 contact = [mesh_b.hand_distance[k][i] for k in touching for i in np.flatnonzero(touching[k])]
                 values = dict(
                     frames=res.num_frames, mesh=mesh_b, sem=metrics.semantic_error(pos_a, pos_b),

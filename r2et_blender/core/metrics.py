@@ -137,14 +137,19 @@ class MeshMeasures:
     hand_distance: dict[str, np.ndarray]  # per hand: (T,) cm to the body surface (0 inside)
 
 
-def mesh_measures(geo: BodyGeometry, posed: np.ndarray, frames: np.ndarray | None = None) -> MeshMeasures:
-    """Penetration and hand-to-body distance on posed meshes (T,V,3) (all vertices)."""
+def mesh_measures(geo: BodyGeometry, posed: np.ndarray, frames: np.ndarray | None = None,
+                  hands_at: dict[str, np.ndarray] | None = None) -> MeshMeasures:
+    """Penetration and hand-to-body distance on posed meshes (T,V,3) (all vertices), at
+    ``frames``. ``hands_at`` (per hand, a bool per measured frame) limits the hand distance to
+    those frames (NaN elsewhere); by default it is measured at every frame."""
     t = posed.shape[0]
     frames = np.arange(t) if frames is None else np.asarray(frames)
     inside = {k: np.zeros(len(frames)) for k in geo.limbs}
-    hand = {k: np.zeros(len(frames)) for k in geo.hands}
+    hand = {k: np.full(len(frames), np.nan) for k in geo.hands}
     counted = {k: int((~geo.rest_inside[k]).sum()) for k in geo.limbs}
     all_limb = np.concatenate(list(geo.limbs.values()))
+    slot = {int(v): i for i, v in enumerate(all_limb)}
+    hand_slots = {k: np.array([slot.get(int(v), -1) for v in idx], dtype=np.int64) for k, idx in geo.hands.items()}
     for i, f in enumerate(frames):
         v = posed[f]
         wn = winding_number(v, geo.body_faces, v[all_limb]) > 0.5
@@ -154,12 +159,14 @@ def mesh_measures(geo: BodyGeometry, posed: np.ndarray, frames: np.ndarray | Non
             start += len(idx)
             inside[k][i] = (part & ~geo.rest_inside[k]).sum()
         for k, idx in geo.hands.items():
-            if len(idx) == 0:
-                hand[k][i] = np.nan
+            if len(idx) == 0 or (hands_at is not None and not hands_at[k][i]):
                 continue
-            d = surface_distance(v, geo.body_faces, v[idx])
-            ins = winding_number(v, geo.body_faces, v[idx]) > 0.5
-            hand[k][i] = 0.0 if ins.any() else 100.0 * d.min()
+            slots = hand_slots[k]
+            known = slots >= 0
+            if wn[slots[known]].any():
+                hand[k][i] = 0.0
+            else:
+                hand[k][i] = 100.0 * surface_distance(v, geo.body_faces, v[idx]).min()
     return MeshMeasures(inside, counted, hand)
 
 

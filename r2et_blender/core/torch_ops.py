@@ -1,0 +1,271 @@
+"""Differentiable torch counterparts of the core geometry: quaternions, forward kinematics,
+linear blend skinning from the T-pose, and sampling of the body distance fields
+(:mod:`r2et_blender.core.body`).
+
+Conventions are those of :mod:`r2et_blender.core.quaternion` and
+:mod:`r2et_blender.core.kinematics`: quaternions ``(w, x, y, z)`` in the last axis, Hamilton
+product (``qmul(a, b)`` applies ``b`` first), active rotations of column vectors; canonical
+frame (Y-up, front +Z, left +X), metres. World rotations are T-pose relative (identity = the
+T-pose), so a joint's world rotation is also its rotation relative to the T-pose.
+
+Everything is batched over arbitrary leading dimensions (frames, batch × time, ...): there is
+no loop over frames, only over the 22 joints in forward kinematics. Import this module only
+where torch is available.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import skeleton
+
+__all__ = [
+    "qmul",
+    "qrot",
+    "qnormalize",
+    "qinv",
+    "quat_to_matrix",
+    "forward_kinematics",
+    "skin",
+    "active_joints",
+    "FieldSampler",
+]
+
+_FAR = 1.0e4
+"""Outside distance (metres) used for points outside a part's grid box."""
+
+
+def _like(x, ref: torch.Tensor) -> torch.Tensor:
+    """``x`` as a tensor with ``ref``'s floating dtype and device."""
+    return torch.as_tensor(np.asarray(x) if not torch.is_tensor(x) else x, dtype=ref.dtype, device=ref.device)
+
+
+# ----------------------------------------------------------------------------- quaternions
+
+
+def qmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product ``a ⊗ b`` of ``(..., 4)`` quaternions (leading dims broadcast)."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        dim=-1,
+    )
+
+
+def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate ``(..., 3)`` vectors by ``(..., 4)`` quaternions (broadcast): ``q v q⁻¹``, so a
+    non-unit ``q`` rotates without scaling (like :func:`core.quaternion.rotate`)."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    uu = (u * u).sum(-1, keepdim=True)
+    n2 = (w * w + uu).clamp_min(1e-30)
+    u, v = torch.broadcast_tensors(u, v)
+    return ((w * w - uu) * v + 2 * (u * v).sum(-1, keepdim=True) * u + 2 * w * torch.cross(u, v, dim=-1)) / n2
+
+
+def qnormalize(q: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+    """``q / |q|`` over the last axis (norms below ``eps`` divide by ``eps``)."""
+    return q / q.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+
+def qinv(q: torch.Tensor) -> torch.Tensor:
+    """Multiplicative inverse ``q* / |q|²``."""
+    conj = q * q.new_tensor([1.0, -1.0, -1.0, -1.0])
+    return conj / (q * q).sum(-1, keepdim=True).clamp_min(1e-30)
+
+
+def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices ``(..., 3, 3)`` of ``(..., 4)`` quaternions (normalised internally);
+    ``quat_to_matrix(q) @ v == qrot(q, v)`` for column vectors."""
+    w, x, y, z = q.unbind(-1)
+    s = 2.0 / (w * w + x * x + y * y + z * z).clamp_min(1e-30)
+    xx, yy, zz = s * x * x, s * y * y, s * z * z
+    xy, xz, yz = s * x * y, s * x * z, s * y * z
+    wx, wy, wz = s * w * x, s * w * y, s * w * z
+    m = torch.stack(
+        (
+            1 - yy - zz, xy - wz, xz + wy,
+            xy + wz, 1 - xx - zz, yz - wx,
+            xz - wy, yz + wx, 1 - xx - yy,
+        ),
+        dim=-1,
+    )
+    return m.reshape(q.shape[:-1] + (3, 3))
+
+
+# ----------------------------------------------------------------------------- kinematics
+
+
+def forward_kinematics(local: torch.Tensor, offsets: torch.Tensor, root: torch.Tensor | None = None,
+                       parents: Sequence[int] = skeleton.PARENTS) -> tuple[torch.Tensor, torch.Tensor]:
+    """World rotations ``(..., J, 4)`` and joint positions ``(..., J, 3)`` of a pose, as
+    :func:`core.kinematics.forward_kinematics`.
+
+    ``local``: ``(..., J, 4)`` local rotations; ``offsets``: ``(..., J, 3)`` rest offsets (entry 0:
+    the root's rest position); ``root``: optional ``(..., 3)`` root position (default
+    ``offsets[..., 0, :]``). Leading dims broadcast. Differentiable; loops over joints only.
+    """
+    offsets = _like(offsets, local)
+    root = offsets[..., 0, :] if root is None else _like(root, local)
+    lead = torch.broadcast_shapes(local.shape[:-2], offsets.shape[:-2], root.shape[:-1])
+    num = local.shape[-2]
+    if offsets.shape[-2] != num or len(parents) != num:
+        raise ValueError(f"local has {num} joints, offsets {offsets.shape[-2]}, parents {len(parents)}")
+    world = [local[..., 0, :].expand(lead + (4,))]
+    pos = [root.expand(lead + (3,))]
+    for j in range(1, num):
+        p = parents[j]
+        world.append(qmul(world[p], local[..., j, :]))
+        pos.append(pos[p] + qrot(world[p], offsets[..., j, :]))
+    return torch.stack(world, dim=-2), torch.stack(pos, dim=-2)
+
+
+# ----------------------------------------------------------------------------- skinning
+
+
+def active_joints(weights) -> torch.Tensor:
+    """(J',) long: the joints with any non-zero weight in ``weights`` (V, 22)."""
+    w = torch.as_tensor(weights)
+    return torch.nonzero(w.abs().sum(0) > 0).reshape(-1)
+
+
+def skin(vertices_T, weights, tpose_positions, world_rot: torch.Tensor, positions: torch.Tensor,
+         joints=None, vertex_indices=None) -> torch.Tensor:
+    """Linear blend skinning from the T-pose: ``x = Σ_j w_j (R_j (v − P^T_j) + P_j)``.
+
+    Args:
+        vertices_T: (V, 3) T-pose vertices; weights: (V, 22) skinning weights (rows are used as
+            given, normally summing to 1); tpose_positions: (22, 3) T-pose joint positions.
+            numpy arrays or tensors; converted to ``world_rot``'s dtype and device.
+        world_rot: (..., 22, 4) world rotations (T-pose relative) from :func:`forward_kinematics`.
+        positions: (..., 22, 3) joint positions.
+        joints: optional joint indices to blend (default: those with any weight in the used
+            rows); pass them to avoid a device sync per call.
+        vertex_indices: optional index array selecting a vertex subset (e.g. limb vertices)
+            before anything is computed.
+
+    Returns:
+        (..., V', 3) skinned vertices. The per-joint transforms are blended first (one matrix
+        product of the weights with the J' affine transforms), then applied.
+    """
+    ref = world_rot
+    verts = _like(vertices_T, ref)
+    w = _like(weights, ref)
+    if vertex_indices is not None:
+        idx = torch.as_tensor(np.asarray(vertex_indices) if not torch.is_tensor(vertex_indices) else vertex_indices,
+                              dtype=torch.long, device=ref.device)
+        verts, w = verts[idx], w[idx]
+    j = active_joints(w) if joints is None else torch.as_tensor(
+        np.asarray(joints) if not torch.is_tensor(joints) else joints, dtype=torch.long, device=ref.device)
+    tpose = _like(tpose_positions, ref)[j]
+    rot = quat_to_matrix(world_rot[..., j, :])                       # (..., J', 3, 3)
+    trans = positions[..., j, :] - (rot @ tpose[..., None])[..., 0]  # (..., J', 3)
+    affine = torch.cat((rot.flatten(-2), trans), dim=-1)              # (..., J', 12)
+    blended = w[:, j] @ affine                                       # (..., V', 12)
+    mat = blended[..., :9].unflatten(-1, (3, 3))
+    return (mat @ verts[..., None])[..., 0] + blended[..., 9:]
+
+
+# ----------------------------------------------------------------------------- field sampling
+
+
+class FieldSampler(torch.nn.Module):
+    """Differentiable sampling of :class:`core.body.BodyFields` at posed points.
+
+    A posed point ``x`` is brought into part p's T-pose frame, ``x_T = R_j⁻¹ (x − P_j) + P^T_j``
+    (j = the part's joint, ``R_j``/``P_j`` its posed world rotation and position), and the part's
+    grid is sampled trilinearly there with ``grid_sample`` (``align_corners=True``: the grids'
+    first and last nodes lie on the box faces, see :mod:`core.body`). All parts, frames and
+    points go through one ``grid_sample`` call. Gradients flow to the points, rotations and
+    positions.
+
+    The grids are buffers (``.to(device)`` moves them); they are cast to the points' dtype.
+    """
+
+    def __init__(self, fields, dtype: torch.dtype = torch.float32, device=None):
+        super().__init__()
+        kw = dict(dtype=dtype, device=device)
+        self.truncation = float(fields.truncation)
+        self.resolution = int(fields.resolution)
+        res = self.resolution
+        self.register_buffer("joints", torch.as_tensor(fields.joints, dtype=torch.long, device=device))
+        self.register_buffer("tpose", torch.as_tensor(fields.tpose_positions, **kw))
+        for kind in ("inside", "outside"):
+            grid = np.asarray(getattr(fields, kind)).reshape(-1, res, res, res)
+            # grid[p, i, j, k] (x, y, z) → (P, 1, D=z, H=y, W=x) as grid_sample expects
+            g = torch.as_tensor(np.ascontiguousarray(grid.transpose(0, 3, 2, 1)), **kw)[:, None]
+            origin = torch.as_tensor(getattr(fields, f"{kind}_origin"), **kw).reshape(-1, 3)
+            extent = torch.as_tensor(getattr(fields, f"{kind}_voxel"), **kw).reshape(-1, 3) * (res - 1)
+            self.register_buffer(f"{kind}_grid", g)
+            self.register_buffer(f"{kind}_origin", origin)
+            self.register_buffer(f"{kind}_scale", 2.0 / extent)
+
+    @property
+    def num_parts(self) -> int:
+        return int(self.joints.numel())
+
+    def local_points(self, points: torch.Tensor, world_rot: torch.Tensor,
+                     positions: torch.Tensor) -> torch.Tensor:
+        """(P, ..., N, 3) the points in each part's T-pose frame."""
+        rot = quat_to_matrix(world_rot[..., self.joints, :])           # (..., P, 3, 3)
+        pj = positions[..., self.joints, :]                             # (..., P, 3)
+        y = points[..., None, :, :] - pj[..., :, None, :]               # (..., P, N, 3)
+        # row-vector form of R⁻¹ y = Rᵀ y is y R
+        xt = y @ rot + self.tpose.to(points.dtype)[:, None, :]
+        return xt.movedim(-3, 0)
+
+    def _sample(self, kind: str, xt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sampled values and in-box mask, both (P, M), for local points (P, ..., N, 3)."""
+        dtype = xt.dtype
+        grid = getattr(self, f"{kind}_grid").to(dtype)
+        origin = getattr(self, f"{kind}_origin").to(dtype)
+        scale = getattr(self, f"{kind}_scale").to(dtype)
+        p = xt.shape[0]
+        flat = xt.reshape(p, -1, 3)
+        u = (flat - origin[:, None, :]) * scale[:, None, :] - 1.0
+        vals = F.grid_sample(grid, u.reshape(p, -1, 1, 1, 3), mode="bilinear",
+                             padding_mode="zeros", align_corners=True)
+        inbox = (u.abs() <= 1.0).all(-1)
+        return vals.reshape(p, -1), inbox
+
+    def _empty(self, points, world_rot, positions) -> torch.Tensor:
+        lead = torch.broadcast_shapes(points.shape[:-2], world_rot.shape[:-2], positions.shape[:-2])
+        return points.new_zeros(lead + points.shape[-2:-1])
+
+    def inside(self, points: torch.Tensor, world_rot: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+        """(..., N) repulsive term: max over parts of the inside distance (metres; 0 outside
+        every part). ``points`` (..., N, 3), ``world_rot`` (..., 22, 4), ``positions``
+        (..., 22, 3); leading dims broadcast."""
+        if self.num_parts == 0:
+            return self._empty(points, world_rot, positions)
+        xt = self.local_points(points, world_rot, positions)
+        vals, _ = self._sample("inside", xt)
+        return vals.amax(0).reshape(xt.shape[1:-1])
+
+    def outside(self, points: torch.Tensor, world_rot: torch.Tensor, positions: torch.Tensor,
+                truncate: bool = True) -> torch.Tensor:
+        """(..., N) attractive term: distance to the nearest part (metres; 0 inside a part).
+
+        With ``truncate`` (default) the result is 0 where that distance is at least
+        ``truncation`` or the point is outside every part's grid box (far points exert no pull).
+        Without it, the raw minimum over parts is returned: exact up to about ``truncation``,
+        clamped near ``truncation`` + one voxel diagonal, and a large value (10 km) outside
+        every box."""
+        if self.num_parts == 0:
+            return self._empty(points, world_rot, positions)
+        xt = self.local_points(points, world_rot, positions)
+        vals, inbox = self._sample("outside", xt)
+        vals = torch.where(inbox, vals, torch.full_like(vals, _FAR))
+        d = vals.amin(0).reshape(xt.shape[1:-1])
+        if truncate:
+            d = torch.where(d < self.truncation, d, torch.zeros_like(d))
+        return d

@@ -1,0 +1,108 @@
+"""The benchmark: sanity of its measures and of the runner on small inputs."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import rigs
+from r2et_blender.core import metrics, quaternion as Q
+
+
+@pytest.fixture(scope="module")
+def bench_inputs(tmp_path_factory, bandai_clip):
+    import bpy
+
+    from r2et_blender.bench import cli
+
+    out = tmp_path_factory.mktemp("bench_chars")
+    files = []
+    for name, kw in (("slim", dict(convention="mixamo", rest="T", height=1.65, width_scale=0.85)),
+                     ("bulky", dict(convention="ue", rest="A", height=1.8, width_scale=1.6))):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        arm, mesh = rigs.build_character(**kw)
+        for ob in bpy.context.view_layer.objects:
+            ob.select_set(ob in (arm, mesh))
+        files.append(out / f"{name}.glb")
+        bpy.ops.export_scene.gltf(filepath=str(files[-1]), use_selection=True, export_format="GLB")
+    characters = cli.load_file_characters(files)
+    motions = cli.load_file_motions([bandai_clip("dataset-1_bye_feminine_001.bvh")])
+    return characters, motions, files
+
+
+def test_copy_onto_itself_scores_zero(bench_inputs):
+    from r2et_blender.bench import runner
+
+    characters, motions, _ = bench_inputs
+    res = runner.evaluate(motions, characters, ["copy"], pairs=[("slim", "slim")], max_windows=1,
+                          frame_step=20, progress=False)
+    row = res["methods"]["copy"]["all"]
+    assert row["mse"] == pytest.approx(0, abs=1e-9) and row["local_mse"] == pytest.approx(0, abs=1e-9)
+    assert row["semantic_x1000"] == pytest.approx(0, abs=1e-9)
+    assert row["jitter_vs_copy"] == pytest.approx(1.0)
+
+
+def test_broken_method_penetrates_more(bench_inputs):
+    from r2et_blender.bench import runner
+    from r2et_blender.bench.sanity import ArmsIntoBody
+
+    from r2et_blender.core.demo_motion import demo_motion
+
+    characters, _, _ = bench_inputs
+    # The demo's first window walks with the arms hanging: pushed 30° in, they enter the torso.
+    demo = runner.BenchMotion("demo", "", demo_motion(characters[0].character.offsets))
+    res = runner.evaluate([demo], characters, ["copy", "arms_in"], pairs=[("slim", "bulky")], max_windows=1,
+                          frame_step=6, progress=False, extra_methods={"arms_in": ArmsIntoBody()})
+    copy = res["methods"]["copy"]["all"]
+    broken = res["methods"]["arms_in"]["all"]
+    assert broken["penetration_pct"] > 2 * copy["penetration_pct"] + 5.0
+    for arm in ("left_arm", "right_arm"):
+        assert broken["penetration_by_limb_pct"][arm] > 2 * copy["penetration_by_limb_pct"][arm] + 10.0
+    assert broken["mse"] > 0.01
+
+
+def test_tpose_rest_scores_no_penetration(bench_inputs):
+    """Seams (limb vertices already inside the torso at rest) do not count: the T-pose scores ~0 %."""
+    characters, _, _ = bench_inputs
+    for c in characters:
+        rot = Q.identity((1, 22))
+        posed, _ = metrics.pose_mesh(c.geo, rot, c.character.offsets[None, 0], c.character.offsets)
+        m = metrics.mesh_measures(c.geo, posed)
+        total = sum(v.sum() for v in m.inside.values()) / sum(m.counted.values())
+        assert 100 * total < 0.1
+
+
+def test_penetration_matches_brute_force():
+    """Fast winding number vs the exact solid-angle sum on a small closed mesh: within 0.5 points."""
+    import trimesh
+
+    body = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-0.45, 0.45, size=(3000, 3))
+    fast = metrics.winding_number(body.vertices, body.faces, points) > 0.5
+    exact = metrics.winding_number_exact(body.vertices, body.faces, points) > 0.5
+    assert abs(100 * fast.mean() - 100 * exact.mean()) < 0.5
+    r = np.linalg.norm(points, axis=1)
+    clear = np.abs(r - 0.3) > 0.02  # away from the faceted surface the sphere decides
+    assert np.array_equal(exact[clear], r[clear] < 0.3)
+
+
+def test_cli_writes_results_tables_and_plots(bench_inputs, tmp_path, bandai_clip):
+    from r2et_blender.cli import main
+
+    _, _, files = bench_inputs
+    pairs = tmp_path / "pairs.json"
+    pairs.write_text(json.dumps([["slim", "bulky"]]))
+    out = tmp_path / "bench"
+    rc = main(["bench", "--motions", str(bandai_clip("dataset-1_bye_feminine_001.bvh")), "--characters",
+               *map(str, files), "--pairs", str(pairs), "--methods", "copy,copy_raw_root", "--max-windows", "1",
+               "--frame-step", "10", "--out", str(out), "--quiet"])
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["methods"]) == {"copy", "copy_raw_root"}
+    assert res["methods"]["copy"]["all"]["fps"] > 0
+    md = (out / "results.md").read_text()
+    assert "| copy |" in md and "Pen. %" in md
+    for png in ("penetration_by_limb.png", "left_hand_height.png", "contact_sheet.png"):
+        assert (out / png).stat().st_size > 1000
