@@ -68,7 +68,8 @@ def test_clip_matches_the_scene_reader(small_build, empty_scene):
 
     cache, _ = small_build
     path = sorted((cache / "bandai" / "dataset-1-subset").glob("*.bvh"))[0]
-    motion, _, _ = B.read_clip(path, B._TEMPLATE)
+    motion, rig, _ = B.read_clip(path, B._TEMPLATE)
+    assert rig is B._TEMPLATE[1]  # every clip of the shared skeleton uses the template's T-pose
     fm = root_motion.to_facing(motion.rotations, motion.root_positions, motion.offsets)
     cached = next((cache / "dataset" / "clips").glob(f"{path.stem}.*.npz"))
     with np.load(cached) as z:

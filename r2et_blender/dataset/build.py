@@ -24,7 +24,7 @@ import numpy as np
 
 from . import bandai
 
-BUILD_VERSION = "1"
+BUILD_VERSION = "2"
 FPS = 30.0
 TRAIN_WINDOW, TRAIN_STRIDE = 60, 30
 EVAL_WINDOW = 120
@@ -60,14 +60,17 @@ _TEMPLATE = None  # Rig of the template clip, set before forking
 
 
 def _signature(arm) -> bytes:
-    """Skeleton signature: bone names, parents and rest orientations (not the root's place)."""
+    """Skeleton signature: bone names, parents, rest orientations and bone offsets — but not the
+    place of the root's children nor the root's orientation (BVH files put the clip's start
+    position there, and the importer points the root bone at it)."""
     from ..blender import scene_reader
 
     parts = []
     for b in scene_reader.ordered_bones(arm):
-        m = np.array([list(r) for r in b.matrix_local])[:3, :3]
-        local = np.array(b.head_local) - (np.array(b.parent.head_local) if b.parent else np.array(b.head_local))
-        parts.append(f"{b.name}|{b.parent.name if b.parent else ''}|{np.round(m, 4).tolist()}|{np.round(local, 3).tolist()}")
+        m = np.array([list(r) for r in b.matrix_local])[:3, :3] if b.parent else np.eye(3)
+        top = b.parent is None or b.parent.parent is None
+        local = np.zeros(3) if top else np.array(b.head_local) - np.array(b.parent.head_local)
+        parts.append(f"{b.name}|{b.parent.name if b.parent else ''}|{(np.round(m, 3) + 0.0).tolist()}|{(np.round(local, 2) + 0.0).tolist()}")
     return "\n".join(parts).encode()
 
 
