@@ -11,8 +11,8 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CHARACTERS = REPO_ROOT / "assets" / "characters"
-DEFAULT_PERFORMER = "slim_female"
-DEFAULT_TARGET = "obese_male"
+DEFAULT_PERFORMER = "thin_woman"
+DEFAULT_TARGET = "obese_man"
 
 
 @dataclass

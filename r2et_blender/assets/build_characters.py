@@ -3,6 +3,7 @@
 Usage (needs ``bpy`` and the ``assets`` extras: ``anny`` next to ``torch==2.13.0``)::
 
     python -m r2et_blender.assets.build_characters [--only NAME ...] [--cards DIR] [--out DIR]
+    python -m r2et_blender.assets.build_characters --readme-only    # README.md from the cards
 
 For each card (:mod:`.cards`) the builder
 
@@ -351,6 +352,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--anny-cache", type=Path, default=None,
                         help="anny's cache folder (default: $ANNY_CACHE_DIR or ~/.cache/anny)")
     parser.add_argument("--threads", type=int, default=TORCH_THREADS, help="torch threads")
+    parser.add_argument("--readme-only", action="store_true",
+                        help="only rewrite README.md from the cards (needs neither anny nor bpy)")
     args = parser.parse_args(argv)
     out_dir = args.out or args.cards
     try:
@@ -358,6 +361,10 @@ def main(argv: list[str] | None = None) -> int:
     except cards_mod.CardError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.readme_only:
+        (args.cards / "README.md").write_text(cards_mod.readme_text(cards), encoding="utf-8")
+        print(f"wrote {args.cards / 'README.md'}")
+        return 0
     if args.only:
         unknown = sorted(set(args.only) - {c["name"] for c in cards})
         if unknown:

@@ -156,7 +156,7 @@ skinned mesh, at most 4 bone influences per vertex, metres, feet on the floor, f
 -Y, left side at +X) with a card (`NAME.json`: phenotype, rest pose, split, measurements).
 
 **This file is generated** by the builder from the cards; edit the cards (or the text in
-`r2et_blender/assets/cards.py`), then rebuild.
+`r2et_blender/assets/cards.py`), then rebuild (`--readme-only` rewrites just this file).
 
 ## Origin and licence
 
@@ -165,8 +165,10 @@ skinned mesh, at most 4 bone influences per vertex, metres, feet on the floor, f
   the base mesh, blend shapes, the Mixamo-named rig (`rig.mixamo.json`) and its artist-made skin
   weights (`weights.mixamo.json`) are **CC0-1.0** (see `anny/data/mpfb2/LICENSE.md` in the
   installed package); anny's code is Apache-2.0 and is not part of these files.
-- The characters are therefore CC0-1.0 as well. They were generated from the cards below by
-  r2et-blender's builder; no scan, photograph or third-party character file is involved.
+- The characters (the `.glb` files and their cards) are released under CC0-1.0 as well. They
+  were generated from the cards below by r2et-blender's builder; no scan, photograph or
+  third-party character file is involved. The bone names follow the Mixamo naming convention
+  (MPFB2's Mixamo-compatible rig); no Adobe Mixamo data is involved.
 - anny's non-commercial extras (SMPL/SMPL-X topologies, downloaded on demand) are never used.
 
 ## How they are made
@@ -182,8 +184,10 @@ Blender scene and exports them with Blender's glTF exporter. The mesh keeps anny
 resolution (no decimation, no UVs, no materials). It then reads the file back through the
 project's scene reader and records the measurements in the card.
 
-Rebuild (needs the `assets` extras; anny's first model build takes about a minute and caches
-about 1.1 GB under `~/.cache/anny`, or `$ANNY_CACHE_DIR`):
+Rebuild (needs the `assets` extras; nothing is downloaded at run time). anny's first model
+build on a machine takes one to two minutes and about 2 GB of memory and caches about 1.1 GB
+under `$ANNY_CACHE_DIR` or else `~/.cache/anny` (`--anny-cache DIR` overrides; anny does not
+follow `XDG_CACHE_HOME`); with the cache, the whole cast builds in about 15 seconds:
 
 ```bash
 pip install "torch==2.13.0" "numpy<2" -e ".[blender,assets]"
