@@ -49,7 +49,7 @@ if [ "$want_stamp" != "$have_stamp" ] || ! installed_here; then
     rm -f "$STAMP"
     # Pinned torch first, so that no CUDA build of torch is pulled in by anything later.
     "$VPY" -m pip install -q "torch==2.13.0" "bpy==5.0.1" "numpy>=1.26,<2" </dev/null
-    "$VPY" -m pip install -q -e ".[test]" </dev/null
+    "$VPY" -m pip install -q -e ".[test,assets]" </dev/null
     installed_here || die "the editable install of r2et_blender does not point at $ROOT"
     printf '%s\n' "$want_stamp" >"$STAMP"
 fi

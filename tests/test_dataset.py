@@ -69,7 +69,14 @@ def test_clip_matches_the_scene_reader(small_build, empty_scene):
     cache, _ = small_build
     path = sorted((cache / "bandai" / "dataset-1-subset").glob("*.bvh"))[0]
     motion, rig, _ = B.read_clip(path, B._TEMPLATE)
-    assert rig is B._TEMPLATE[1]  # every clip of the shared skeleton uses the template's T-pose
+    # Every clip of the shared skeleton uses the template's T-pose (same T-pose bone orientations).
+    from r2et_blender.core import quaternion as Q
+
+    tmpl = B._TEMPLATE[1]
+    assert rig.reference.startswith("template")
+    t_clip = Q.multiply(rig.alignment, rig.rest_rotations)
+    t_tmpl = Q.multiply(tmpl.alignment, tmpl.rest_rotations)
+    assert np.degrees(Q.angle_between(t_clip[1:], t_tmpl[1:])).max() < 1e-3
     fm = root_motion.to_facing(motion.rotations, motion.root_positions, motion.offsets)
     cached = next((cache / "dataset" / "clips").glob(f"{path.stem}.*.npz"))
     with np.load(cached) as z:

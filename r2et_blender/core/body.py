@@ -404,7 +404,7 @@ def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: fl
     if len(todo) == 0:
         return out
     if max_radius is None:
-        max_radius = 0.02 * float(np.max(hi - lo))
+        max_radius = 0.1 * float(np.max(hi - lo))
     tri, tri_face = _subdivide(part.triangles(), max_radius)
     tris = _Triangles(tri)
     tree = cKDTree(tris.centres)
@@ -521,6 +521,15 @@ class BodyFields:
             [self.meshes[i] for i in keep] if self.meshes else [],
         )
 
+    def save(self) -> dict[str, np.ndarray]:
+        """Same as the module's :func:`save`."""
+        return save(self)
+
+    @classmethod
+    def load(cls, arrays) -> "BodyFields":
+        """Same as the module's :func:`load`."""
+        return load(arrays)
+
 
 def _grid_nodes(origin: np.ndarray, voxel: np.ndarray, res: int) -> np.ndarray:
     """(R³, 3) node coordinates in C order of (i, j, k)."""
@@ -594,7 +603,7 @@ def build_body_fields(character_like, faces=None, weights=None, tpose_positions=
         caps[p] = truncation + float(np.linalg.norm(v_out))
         nodes = _grid_nodes(out_origin[p], v_out, res)
         outside[p] = outside_distance(nodes, mesh, cap=caps[p],
-                                      max_radius=float(v_out.min())).reshape(res, res, res)
+                                      max_radius=2 * float(v_out.min())).reshape(res, res, res)
     return BodyFields(
         joints=np.array([m.joint for m in meshes], dtype=np.int64),
         tpose_positions=tpose[[m.joint for m in meshes]].reshape(p_count, 3),

@@ -204,6 +204,23 @@ def make_rig(
     )
 
 
+def rebind(template: Rig, rest_matrices: np.ndarray, world_from_armature: np.ndarray, name: str | None = None) -> Rig:
+    """The template's T-pose on another armature with the same bones (names, hierarchy, offsets)
+    but possibly other rest orientations (e.g. BVH leaf bones, which the importer orients per
+    file): each bone keeps the template's T-pose world orientation T = D · R_rest, so
+    D_new = D_template · R_rest,template · R_rest,new⁻¹."""
+    rest_rot, rest_heads = world_pose(world_from_armature, rest_matrices)
+    d = Q.multiply(Q.multiply(template.alignment, template.rest_rotations), Q.inverse(rest_rot))
+    return Rig(
+        name=name or template.name, bone_names=list(template.bone_names), parents=template.parents.copy(),
+        rest_rotations=rest_rot, rest_heads=rest_heads, rest_matrices=np.asarray(rest_matrices, np.float64),
+        world_from_armature=np.asarray(world_from_armature, np.float64), joint_bones=template.joint_bones.copy(),
+        alignment=Q.normalize(d), tpose_offsets=template.tpose_offsets.copy(),
+        tpose_positions=template.tpose_positions.copy(), mapping=dict(template.mapping), preset=template.preset,
+        reference=f"template {template.name}", connected=None if template.connected is None else template.connected.copy(),
+    )
+
+
 def bone_tpose_rotations(rig: Rig, pose_rotations: np.ndarray) -> np.ndarray:
     """T-pose-relative world rotations G = R_pose · R_rest⁻¹ · D⁻¹ of every bone.
 

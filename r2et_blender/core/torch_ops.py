@@ -38,9 +38,13 @@ _FAR = 1.0e4
 """Outside distance (metres) used for points outside a part's grid box."""
 
 
+def _tensor(x, dtype, device) -> torch.Tensor:
+    return torch.as_tensor(x if torch.is_tensor(x) else np.asarray(x), dtype=dtype, device=device)
+
+
 def _like(x, ref: torch.Tensor) -> torch.Tensor:
     """``x`` as a tensor with ``ref``'s floating dtype and device."""
-    return torch.as_tensor(np.asarray(x) if not torch.is_tensor(x) else x, dtype=ref.dtype, device=ref.device)
+    return _tensor(x, ref.dtype, ref.device)
 
 
 # ----------------------------------------------------------------------------- quaternions
@@ -161,11 +165,9 @@ def skin(vertices_T, weights, tpose_positions, world_rot: torch.Tensor, position
     verts = _like(vertices_T, ref)
     w = _like(weights, ref)
     if vertex_indices is not None:
-        idx = torch.as_tensor(np.asarray(vertex_indices) if not torch.is_tensor(vertex_indices) else vertex_indices,
-                              dtype=torch.long, device=ref.device)
+        idx = _tensor(vertex_indices, torch.long, ref.device)
         verts, w = verts[idx], w[idx]
-    j = active_joints(w) if joints is None else torch.as_tensor(
-        np.asarray(joints) if not torch.is_tensor(joints) else joints, dtype=torch.long, device=ref.device)
+    j = active_joints(w) if joints is None else _tensor(joints, torch.long, ref.device)
     tpose = _like(tpose_positions, ref)[j]
     rot = quat_to_matrix(world_rot[..., j, :])                       # (..., J', 3, 3)
     trans = positions[..., j, :] - (rot @ tpose[..., None])[..., 0]  # (..., J', 3)
@@ -188,11 +190,15 @@ class FieldSampler(torch.nn.Module):
     points go through one ``grid_sample`` call. Gradients flow to the points, rotations and
     positions.
 
-    The grids are buffers (``.to(device)`` moves them); they are cast to the points' dtype.
+    ``fields``: a :class:`core.body.BodyFields` or its :func:`core.body.save` dict. The grids
+    are buffers (``.to(device)`` moves them); they are cast to the points' dtype.
     """
 
     def __init__(self, fields, dtype: torch.dtype = torch.float32, device=None):
         super().__init__()
+        if not hasattr(fields, "joints"):
+            from .body import load
+            fields = load(fields)  # a dict of arrays from body.save / np.load
         kw = dict(dtype=dtype, device=device)
         self.truncation = float(fields.truncation)
         self.resolution = int(fields.resolution)

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import bandai
 
-BUILD_VERSION = "2"
+BUILD_VERSION = "3"
 FPS = 30.0
 TRAIN_WINDOW, TRAIN_STRIDE = 60, 30
 EVAL_WINDOW = 120
@@ -60,17 +60,16 @@ _TEMPLATE = None  # Rig of the template clip, set before forking
 
 
 def _signature(arm) -> bytes:
-    """Skeleton signature: bone names, parents, rest orientations and bone offsets — but not the
-    place of the root's children nor the root's orientation (BVH files put the clip's start
-    position there, and the importer points the root bone at it)."""
+    """Skeleton signature: bone names, parents and bone offsets — but not the place of the
+    root's children (BVH files put the clip's start position there). Rest orientations may
+    differ (the importer orients leaf and root bones per file): :func:`rig.rebind` handles them."""
     from ..blender import scene_reader
 
     parts = []
     for b in scene_reader.ordered_bones(arm):
-        m = np.array([list(r) for r in b.matrix_local])[:3, :3] if b.parent else np.eye(3)
         top = b.parent is None or b.parent.parent is None
         local = np.zeros(3) if top else np.array(b.head_local) - np.array(b.parent.head_local)
-        parts.append(f"{b.name}|{b.parent.name if b.parent else ''}|{(np.round(m, 3) + 0.0).tolist()}|{(np.round(local, 2) + 0.0).tolist()}")
+        parts.append(f"{b.name}|{b.parent.name if b.parent else ''}|{(np.round(local, 2) + 0.0).tolist()}")
     return "\n".join(parts).encode()
 
 
@@ -82,8 +81,14 @@ def read_clip(path: Path, template=None):
 
     bpy.ops.wm.read_homefile(use_empty=True)
     arm = file_io.pick_armature(file_io.import_file(path), role="source", path=path)
-    rig = template if template is not None and _signature(arm) == template[0] else None
-    motion, rig = scene_reader.read_motion(arm, rig=None if rig is None else rig[1], fps=FPS, extras=False)
+    rig = None
+    if template is not None and _signature(arm) == template[0]:
+        from ..core.rig import rebind
+
+        bones = [arm.data.bones[n] for n in template[1].bone_names]
+        rest = np.array([[list(r) for r in b.matrix_local] for b in bones], dtype=np.float64)
+        rig = rebind(template[1], rest, scene_reader.world_from_armature(arm), name=arm.name)
+    motion, rig = scene_reader.read_motion(arm, rig=rig, fps=FPS, extras=False)
     return motion, rig, arm
 
 
