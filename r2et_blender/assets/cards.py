@@ -160,7 +160,7 @@ skinned mesh, at most 4 bone influences per vertex, metres, feet on the floor, f
 
 ## Origin and licence
 
-- Bodies, rig and skin weights come from [anny](https://pypi.org/project/anny/) {version}, NAVER
+- Bodies, rig and skin weights come from anny {version} (the `anny` package on PyPI), NAVER
   Labs' parametric body model built on the MakeHuman community's assets (adapted from MPFB2):
   the base mesh, blend shapes, the Mixamo-named rig (`rig.mixamo.json`) and its artist-made skin
   weights (`weights.mixamo.json`) are **CC0-1.0** (see `anny/data/mpfb2/LICENSE.md` in the

@@ -16,6 +16,8 @@ import numpy as np
 from . import report, runner
 
 DEFAULT_METHODS = "copy,copy_raw_root"
+VAL_PROTOCOL = {"max_windows": 28, "pairs_per_window": 6, "frame_step": 4}
+"""Defaults with --split: sized so a run of a few methods fits in minutes on 2 cores."""
 
 
 def load_file_characters(paths: list[Path]) -> list[runner.BenchCharacter]:
@@ -93,8 +95,12 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=bandai.default_cache())
     ap.add_argument("--pairs", default="all", help="'all' ordered pairs A≠B, or a JSON file [[A, B], ...]")
     ap.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
-    ap.add_argument("--max-windows", type=int, default=None, help="evaluate at most N windows (evenly spread)")
-    ap.add_argument("--frame-step", type=int, default=2, help="mesh measures on every N-th frame")
+    ap.add_argument("--max-windows", type=int, default=None,
+                    help=f"evaluate at most N windows, evenly spread (default: all; with --split {VAL_PROTOCOL['max_windows']})")
+    ap.add_argument("--pairs-per-window", type=int, default=None,
+                    help=f"N pairs per window, cycling through the pairs (default: all; with --split {VAL_PROTOCOL['pairs_per_window']})")
+    ap.add_argument("--frame-step", type=int, default=None,
+                    help=f"mesh measures on every N-th frame (default 2; with --split {VAL_PROTOCOL['frame_step']})")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered contact sheet")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--quiet", action="store_true")
@@ -111,9 +117,11 @@ def main(argv=None) -> int:
             char_files = args.characters
         characters = load_file_characters(char_files)
         pairs = None if args.pairs == "all" else [tuple(p) for p in json.loads(Path(args.pairs).read_text())]
+        proto = VAL_PROTOCOL if args.split else {"max_windows": None, "pairs_per_window": None, "frame_step": 2}
+        pick = lambda name: getattr(args, name) if getattr(args, name) is not None else proto[name]  # noqa: E731
         results = runner.evaluate(motions, characters, [m.strip() for m in args.methods.split(",") if m.strip()],
-                                  pairs=pairs, frame_step=args.frame_step, max_windows=args.max_windows,
-                                  progress=not args.quiet)
+                                  pairs=pairs, frame_step=pick("frame_step"), max_windows=pick("max_windows"),
+                                  pairs_per_window=pick("pairs_per_window"), progress=not args.quiet)
     except Exception as exc:
         print(f"error: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}", file=sys.stderr)
         return 1

@@ -48,7 +48,8 @@ def markdown(results: dict) -> str:
     groups = [g for g in first if not g.startswith("pair ")]
     out = ["# Benchmark results", "",
            f"{len(results['motions'])} motions, {results['windows']} windows of 120 frames, "
-           f"{len(results['pairs'])} ordered character pairs; mesh measures every {results['frame_step']} frames.",
+           f"{len(results['pairs'])} ordered character pairs ({results.get('pairs_per_window', len(results['pairs']))} per window); "
+           f"mesh measures every {results['frame_step']} frames.",
            "", "Penetration: share of limb vertices inside the posed torso+head (winding number), seams excluded. "
            "Contact: mean distance (cm) of B's hand to its body over the frames where A's hand touches A's body; "
            "Kept: share of those within 2 cm. Semantic: row-normalised joint-distance matrices, squared L2 ×1000. "

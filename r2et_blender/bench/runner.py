@@ -120,8 +120,13 @@ class _Acc:
 
 def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], method_names: list[str], *,
              pairs: list[tuple[str, str]] | None = None, frame_step: int = 2, max_windows: int | None = None,
-             progress: bool = True, extra_methods: dict | None = None, trace: bool = True) -> dict:
-    """Run the benchmark; returns a JSON-ready dict (see :func:`write_results`)."""
+             pairs_per_window: int | None = None, progress: bool = True, extra_methods: dict | None = None,
+             trace: bool = True) -> dict:
+    """Run the benchmark; returns a JSON-ready dict (written by :func:`write_json`).
+
+    ``pairs_per_window``: evaluate each window on N of the pairs only, cycling through the pairs
+    from window to window (every pair is still covered, on different motions), instead of all.
+    """
     from tqdm import tqdm
 
     by_name = {c.name: c for c in characters}
@@ -139,10 +144,12 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
     acc: dict[str, dict[str, _Acc]] = {m: {} for m in methods}
     traces = {}
     copy = Copy()
-    bar = tqdm(total=len(wins) * len(pairs), unit="window·pair", desc="benchmark", disable=not progress)
-    for bm, win in wins:
+    per = len(pairs) if not pairs_per_window else min(pairs_per_window, len(pairs))
+    bar = tqdm(total=len(wins) * per, unit="window·pair", desc="benchmark", disable=not progress)
+    for w_index, (bm, win) in enumerate(wins):
         performances = {}  # A's performance and its contacts depend on the window and A only
-        for a_name, b_name in pairs:
+        chosen = [pairs[(w_index * per + k) % len(pairs)] for k in range(per)]
+        for a_name, b_name in chosen:
             A, B = by_name[a_name], by_name[b_name]
             frames = np.arange(0, win.num_frames, frame_step)
             if a_name not in performances:
@@ -189,6 +196,7 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
         "motions": [{"name": m.name, "split": m.split, "frames": m.motion.num_frames} for m in motions],
         "pairs": [list(p) for p in pairs],
         "windows": len(wins),
+        "pairs_per_window": per,
         "frame_step": frame_step,
         "traces": traces,
     }

@@ -1,0 +1,269 @@
+"""Typed training configuration (:class:`TrainConfig`), saved as JSON next to every checkpoint.
+
+Two presets:
+
+- ``paper``: the reference schedule (``shared/docs/r2et-reference.md`` §3) with the reference
+  network sizes: stage 1 30 epochs, batch 32, lr 1e-3 ×0.1 at epoch 20; stage 2 50 epochs,
+  batch 16, ×0.1 at epoch 30. An epoch is one pass over the training windows.
+- ``cpu``: the CPU-sized networks (``R2ETConfig`` preset ``cpu``) and a schedule sized so that
+  BOTH stages train in at most 90 minutes on the project's 2-core machine (see
+  :data:`CPU_STEP_SECONDS` for the measured step times the sizing rests on). An epoch there is a
+  fixed number of sampled batches (``steps_per_epoch``).
+
+Any field can be overridden from the command line with ``--set section.field=value``
+(:meth:`TrainConfig.override`).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from ..core.errors import R2ETError
+from ..core.model import R2ETConfig, preset_config
+
+__all__ = ["StageConfig", "LossWeights", "TrainConfig", "PRESETS", "train_preset", "CPU_STEP_SECONDS",
+           "LIMBS"]
+
+LIMBS: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
+"""The four limbs of the shape-aware module, in the order of the dead zones."""
+
+
+@dataclass
+class StageConfig:
+    """Schedule of one training stage."""
+
+    epochs: int = 30
+    steps_per_epoch: int = 0
+    """Batches per epoch; 0 = one pass over the training windows (``ceil(windows / batch)``)."""
+    batch_size: int = 32
+    lr: float = 1e-3
+    lr_decay_epoch: int = 20
+    """The learning rate is multiplied by ``lr_decay`` after this many epochs (0 = never)."""
+    lr_decay: float = 0.1
+
+
+@dataclass
+class LossWeights:
+    """Loss weights (reference §3).
+
+    Stage 1: ``2·adv + rec + 10·rot + 100·sem``. Stage 2: ``L_ret = 2·adv + cons + 10·rot +
+    0.005·reg``; each limb MLP additionally gets its own repulsive term (weight ``repulsive``),
+    the gate gets ``gate_shape·(Σ_ℓ R_ℓ + attractive·A)``.
+    """
+
+    adv: float = 2.0
+    rec: float = 1.0
+    rot: float = 10.0
+    sem: float = 100.0
+    cons: float = 1.0
+    reg: float = 0.005
+    repulsive: float = 1.0
+    attractive: float = 1.0
+    gate_shape: float = 0.5
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on (besides the data)."""
+
+    preset: str = "paper"
+    model: dict = field(default_factory=lambda: R2ETConfig().to_dict())
+    """:class:`R2ETConfig` as a dict (its ``window`` is kept equal to :attr:`window`)."""
+    stage1: StageConfig = field(default_factory=lambda: StageConfig(30, 0, 32, 1e-3, 20))
+    stage2: StageConfig = field(default_factory=lambda: StageConfig(50, 0, 16, 1e-3, 30))
+    betas: tuple[float, float] = (0.5, 0.999)
+    grad_clip: float = 25.0
+    weights: LossWeights = field(default_factory=LossWeights)
+    dead_zones: tuple[float, float, float, float] = (3.0, 6.0, 10.0, 15.0)
+    """Repulsive dead zones (per-frame mean penetration × 1000 / height) for left arm, right arm,
+    left leg, right leg."""
+    penetration_scale: float = 1000.0
+    """Repulsive and attractive terms: distance / target height × this."""
+    attract_truncation: float = 0.20
+    """No attractive pull from points farther than this (metres) from the body; the fields'
+    own truncation applies when it is smaller."""
+    contact_threshold: float = 0.02
+    """A's hand counts as touching A's body when one of its vertices is within this distance
+    (metres) of, or inside, A's body."""
+    twist_limit_deg: float = 100.0
+    same_character_prob: float = 0.5
+    disc_threshold: float = 0.3
+    """The discriminator is stepped only when some fake score exceeds this."""
+    window: int = 60
+    seed: int = 0
+    vertex_samples: int = 96
+    """Vertices sampled per limb (and per hand) per character per step."""
+    threads: int = 2
+
+    # ------------------------------------------------------------------ derived
+    def model_config(self) -> R2ETConfig:
+        data = dict(self.model)
+        data["window"] = int(self.window)
+        return R2ETConfig.from_dict(data)
+
+    def stage(self, stage: int) -> StageConfig:
+        if stage == 1:
+            return self.stage1
+        if stage == 2:
+            return self.stage2
+        raise ValueError("stage must be 1 or 2")
+
+    def steps_per_epoch(self, stage: int, num_windows: int) -> int:
+        s = self.stage(stage)
+        if s.steps_per_epoch > 0:
+            return int(s.steps_per_epoch)
+        return max(1, -(-int(num_windows) // int(s.batch_size)))
+
+    def validate(self) -> None:
+        self.model_config()  # raises on a bad model config
+        for st in (1, 2):
+            s = self.stage(st)
+            if s.epochs < 0 or s.batch_size < 1 or s.steps_per_epoch < 0 or not s.lr > 0:
+                raise R2ETError(f"training config: stage {st} needs epochs >= 0, batch_size >= 1,"
+                                " steps_per_epoch >= 0 and lr > 0")
+        if len(self.dead_zones) != 4:
+            raise R2ETError("training config: dead_zones needs 4 values (left arm, right arm, left leg, right leg)")
+        if not 0.0 <= self.same_character_prob <= 1.0:
+            raise R2ETError("training config: same_character_prob must lie in [0, 1]")
+        if self.vertex_samples < 1 or self.threads < 1 or self.window < 2:
+            raise R2ETError("training config: vertex_samples, threads must be >= 1 and window >= 2")
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def to_dict(self) -> dict[str, Any]:
+        def plain(x):
+            if is_dataclass(x):
+                return {f.name: plain(getattr(x, f.name)) for f in fields(x)}
+            if isinstance(x, (list, tuple)):
+                return [plain(v) for v in x]
+            if isinstance(x, dict):
+                return {k: plain(v) for k, v in x.items()}
+            return x
+
+        return plain(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1)
+
+    def save(self, path) -> Path:
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(self.to_json())
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "TrainConfig":
+        if not isinstance(data, Mapping):
+            raise R2ETError("training config must be a mapping")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise R2ETError(f"training config has unknown field(s): {', '.join(unknown)}")
+        base = cls()
+        kwargs: dict[str, Any] = {}
+        for key, value in data.items():
+            default = getattr(base, key)
+            if key in ("stage1", "stage2"):
+                kwargs[key] = _dataclass_from(StageConfig, value, key)
+            elif key == "weights":
+                kwargs[key] = _dataclass_from(LossWeights, value, key)
+            elif key == "model":
+                kwargs[key] = R2ETConfig.from_dict(value).to_dict()
+            elif isinstance(default, tuple):
+                kwargs[key] = tuple(float(v) for v in value)
+            else:
+                kwargs[key] = _scalar(key, value, default)
+        cfg = cls(**kwargs)
+        cfg.validate()
+        return cfg
+
+    @classmethod
+    def load(cls, path) -> "TrainConfig":
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def override(self, assignments) -> "TrainConfig":
+        """A copy with ``section.field=value`` assignments applied (values parsed as JSON, else
+        taken as strings), e.g. ``stage1.epochs=2``, ``model.q_width=64``, ``seed=3``."""
+        data = self.to_dict()
+        for item in assignments or ():
+            if "=" not in item:
+                raise R2ETError(f"--set expects key=value, got {item!r}")
+            key, raw = item.split("=", 1)
+            try:
+                value = json.loads(raw)
+            except json.JSONDecodeError:
+                value = raw
+            node = data
+            parts = key.strip().split(".")
+            for p in parts[:-1]:
+                if not isinstance(node.get(p), dict):
+                    raise R2ETError(f"--set: unknown section {p!r} in {key!r}")
+                node = node[p]
+            if parts[-1] not in node:
+                raise R2ETError(f"--set: unknown field {key!r}")
+            node[parts[-1]] = value
+        return TrainConfig.from_dict(data)
+
+
+def _scalar(key: str, value: Any, default: Any) -> Any:
+    bad = R2ETError(f"training config field {key} has a value of the wrong type: {value!r}")
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+            raise bad
+        return int(value)
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise bad
+        return value
+    raise bad
+
+
+def _dataclass_from(cls, value: Any, what: str):
+    if not isinstance(value, Mapping):
+        raise R2ETError(f"training config: {what} must be a mapping")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(value) - set(known))
+    if unknown:
+        raise R2ETError(f"training config: {what} has unknown field(s): {', '.join(unknown)}")
+    base = cls()
+    return cls(**{k: _scalar(f"{what}.{k}", v, getattr(base, k)) for k, v in value.items()})
+
+
+CPU_STEP_SECONDS: dict[int, float] = {1: 0.45, 2: 0.40}
+"""Measured seconds per training step of the ``cpu`` preset on the project's 2-core machine
+(2 torch threads, full data, 10 training characters); used for the time estimate printed at
+the start and for sizing the preset."""
+
+
+def _paper() -> TrainConfig:
+    return TrainConfig(preset="paper", model=preset_config("paper").to_dict())
+
+
+def _cpu() -> TrainConfig:
+    return TrainConfig(
+        preset="cpu",
+        model=preset_config("cpu").to_dict(),
+        stage1=StageConfig(epochs=12, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=8),
+        stage2=StageConfig(epochs=10, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=6),
+    )
+
+
+PRESETS = {"paper": _paper, "cpu": _cpu}
+
+
+def train_preset(name: str) -> TrainConfig:
+    """A fresh copy of a named training preset (``paper`` or ``cpu``)."""
+    try:
+        return PRESETS[name]()
+    except KeyError:
+        raise R2ETError(f"unknown training preset '{name}'; available: {', '.join(PRESETS)}") from None

@@ -1,0 +1,513 @@
+"""The two-stage R²ET trainer (reference §3).
+
+Stage 1 trains the skeleton-aware module ΔF_s with the discriminator:
+``L = 2·L_adv + L_rec + 10·L_rot + 100·L_sem`` on the semantic result q^γ; the discriminator
+(vanilla GAN, real = A's performance, fake = the retarget on B) is stepped only when some fake
+score exceeds 0.3.
+
+Stage 2 starts from the stage-1 weights with ΔF_s and the discriminator frozen (no gradients,
+eval mode: no dropout in ΔF_s, no batch-norm statistics update, so both stay bit-identical) and
+trains the shape-aware MLPs and the gate on ``L_ret = 2·L_adv + L_cons + 10·L_rot + 0.005·L_reg``
+plus the routed repulsive and attractive terms (:func:`.losses.shape_terms`).
+
+Output folder (``--out``): ``config.json`` (the :class:`TrainConfig`), ``checkpoint.pt`` (latest
+epoch: model, discriminator, optimisers, schedulers, RNG states, progress; written atomically,
+with ``checkpoint.json`` beside it), ``stage1.pt`` (the end of stage 1), ``losses.csv`` (one row
+per step), ``curves.png`` (updated every epoch), and at the end ``final.pt`` (model file,
+:func:`r2et_blender.core.model_io.save_model`) and ``final.npz``
+(:func:`~r2et_blender.core.model_io.export_numpy`).
+
+Reproducibility: the initial weights come from ``torch.manual_seed(seed)``; each epoch reseeds
+torch and builds its numpy Generator from ``(seed, stage, epoch)``, so the batches, vertex
+samples, dropout masks and gate replacements of an epoch do not depend on what ran before it.
+``resume`` restarts after the last completed epoch and gives the same weights as an
+uninterrupted run.
+"""
+from __future__ import annotations
+
+import csv
+import datetime
+import json
+import math
+import os
+import subprocess
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from ..core.errors import R2ETError
+from ..core.model import R2ET, Discriminator, Normalization
+from . import losses as L
+from .config import LIMBS, TrainConfig, CPU_STEP_SECONDS
+from .data import BatchSampler, MotionData, TrainCharacter
+
+__all__ = ["Trainer", "compute_normalization", "CHECKPOINT_FORMAT", "LOG_COLUMNS", "DATA_LICENCE"]
+
+CHECKPOINT_FORMAT = "r2et-blender-train-checkpoint"
+CHECKPOINT_VERSION = 1
+LOG_COLUMNS = ("step", "epoch", "stage", "total", "adv", "rec", "rot", "sem", "cons", "reg",
+               *(f"R_{limb}" for limb in LIMBS), "attract", "contact_frac", "d_loss", "d_real", "d_fake",
+               "d_stepped", "lr", "step_seconds", "seconds")
+DATA_LICENCE = ("Trained on the Bandai Namco Research Motion Dataset (© 2022 Bandai Namco Research Inc., "
+                "CC BY-NC 4.0): the weights are a derivative of that data and are for non-commercial use "
+                "only. Training characters: r2et-blender's bundled anny bodies (CC0-1.0).")
+
+
+def compute_normalization(motions: MotionData, characters: Sequence[TrainCharacter]) -> Normalization:
+    """Statistics of the training data: quaternion mean/std over all training frames, offsets
+    over the training characters, mean φ of the training characters."""
+    offsets = torch.stack([c.offsets for c in characters]).numpy()
+    phis = torch.stack([c.phi for c in characters]).numpy()
+    # Chunked float64 moments over the frames (the data is large); same rule as from_data.
+    q = motions.rotations
+    n = len(q)
+    s1 = np.zeros((22, 4))
+    s2 = np.zeros((22, 4))
+    for start in range(0, n, 65536):
+        x = q[start:start + 65536].astype(np.float64)
+        x = np.where(x[..., :1] < 0, -x, x)
+        s1 += x.sum(0)
+        s2 += (x * x).sum(0)
+    mean = s1 / n
+    std = np.sqrt(np.maximum(s2 / n - mean ** 2, 0.0))
+    std = np.where(std < 1e-3, 1.0, std)
+    ref = Normalization.from_data(q[:1], offsets, phis)  # offset / φ statistics
+    return Normalization(mean, std, ref.offset_mean, ref.offset_std, ref.phi_mean)
+
+
+def _seed(*parts: int) -> int:
+    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1, np.uint64)[0] % (2 ** 63))
+
+
+def _git_commit() -> str | None:
+    root = Path(__file__).resolve().parents[2]
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        if out.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _atomic_save(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+class Trainer:
+    """Runs the stages; see the module docstring.
+
+    ``characters``: :class:`TrainCharacter` s or ``CharacterTensors`` (converted). ``data_info``:
+    JSON-able description of the data for the model card (clip counts, cache path, ...).
+    """
+
+    def __init__(self, config: TrainConfig, out_dir, motions: MotionData, characters, *,
+                 progress: bool = True, log: Callable[[str], None] | None = None, data_info: dict | None = None):
+        config.validate()
+        self.config = config
+        self.out = Path(out_dir)
+        self.motions = motions
+        self.characters = [c if isinstance(c, TrainCharacter) else TrainCharacter(c) for c in characters]
+        self.progress = progress
+        self.log = log or (lambda s: print(s, flush=True))
+        self.data_info = dict(data_info or {})
+        if motions.window != config.window:
+            raise R2ETError(f"motion windows have {motions.window} frames, the config {config.window}")
+        self.sampler = BatchSampler(motions, self.characters, config.same_character_prob, config.vertex_samples)
+        torch.manual_seed(config.seed)
+        mc = config.model_config()
+        self.model = R2ET(mc)
+        self.disc = Discriminator(mc)
+        self.global_step = 0
+        self.elapsed = 0.0
+        self.stage_seconds: dict[str, float] = {}
+        self.stages_done: list[int] = []
+        self.rows: list[dict] = []
+        self.normalized = False
+
+    # ------------------------------------------------------------------ files
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / "checkpoint.pt"
+
+    def _state(self, stage: int, epoch: int, opt, sched, opt_d=None, sched_d=None) -> dict:
+        return {
+            "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
+            "config": self.config.to_dict(),
+            "stage": stage, "epoch": epoch, "global_step": self.global_step,
+            "stages_done": list(self.stages_done), "elapsed": self.elapsed,
+            "stage_seconds": dict(self.stage_seconds),
+            "model": self.model.state_dict(), "disc": self.disc.state_dict(),
+            "normalization": self.model.normalization.stats(),
+            "opt": None if opt is None else opt.state_dict(),
+            "sched": None if sched is None else sched.state_dict(),
+            "opt_d": None if opt_d is None else opt_d.state_dict(),
+            "sched_d": None if sched_d is None else sched_d.state_dict(),
+            "rng_torch": torch.get_rng_state(),
+        }
+
+    def _write_checkpoint(self, state: dict, path: Path | None = None) -> None:
+        path = path or self.checkpoint_path
+        _atomic_save(state, path)
+        info = {k: state[k] for k in ("stage", "epoch", "global_step", "stages_done", "elapsed", "stage_seconds")}
+        info["config"] = state["config"]
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(info, indent=1))
+        os.replace(tmp, path.with_suffix(".json"))
+
+    @staticmethod
+    def read_checkpoint(path) -> dict:
+        path = Path(path)
+        if not path.is_file():
+            raise R2ETError(f"no training checkpoint at {path}")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # noqa: BLE001
+            raise R2ETError(f"{path} is not a readable training checkpoint: {str(exc).splitlines()[0][:120]}") from None
+        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+            raise R2ETError(f"{path} is not an r2et-blender training checkpoint")
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise R2ETError(f"{path} has checkpoint version {state.get('version')!r}, expected {CHECKPOINT_VERSION}")
+        return state
+
+    def _load_weights(self, state: dict) -> None:
+        self.model.set_normalization(Normalization.from_stats(state["normalization"]), reset_shape_identity=False)
+        self.model.load_state_dict(state["model"])
+        self.disc.load_state_dict(state["disc"])
+        self.normalized = True
+
+    # ------------------------------------------------------------------ log
+    def _log_path(self) -> Path:
+        return self.out / "losses.csv"
+
+    def _restore_log(self) -> None:
+        path = self._log_path()
+        self.rows = []
+        if path.is_file():
+            with open(path, newline="") as fh:
+                for row in csv.DictReader(fh):
+                    if int(row["step"]) <= self.global_step:
+                        self.rows.append(row)
+        self._rewrite_log()
+
+    def _rewrite_log(self) -> None:
+        path = self._log_path()
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=LOG_COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            for row in self.rows:
+                w.writerow(row)
+        os.replace(tmp, path)
+
+    def _append_log(self, rows: list[dict]) -> None:
+        path = self._log_path()
+        new = not path.is_file()
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=LOG_COLUMNS, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            for row in rows:
+                w.writerow(row)
+
+    def plot(self) -> Path | None:
+        """Plot the loss curves to ``curves.png`` (matplotlib Agg)."""
+        if not self.rows:
+            return None
+        from .plots import plot_curves
+
+        return plot_curves(self.rows, self.out / "curves.png")
+
+    # ------------------------------------------------------------------ run
+    def run(self, stages: Sequence[int] = (1, 2), resume: bool = False, init: str | Path | None = None) -> Path | None:
+        """Train the given stages; returns the path of ``final.pt`` (None if nothing ran)."""
+        cfg = self.config
+        torch.set_num_threads(int(cfg.threads))
+        self.out.mkdir(parents=True, exist_ok=True)
+        state = None
+        if resume and self.checkpoint_path.is_file():
+            state = self.read_checkpoint(self.checkpoint_path)
+            saved = TrainConfig.from_dict(state["config"]).to_dict()
+            mine = cfg.to_dict()
+            saved.pop("threads"), mine.pop("threads")
+            if saved != mine:
+                raise R2ETError(f"--resume: {self.checkpoint_path} was made with another config; "
+                                "resume with the same preset and settings (see config.json)")
+            self._load_weights(state)
+            self.global_step = int(state["global_step"])
+            self.elapsed = float(state["elapsed"])
+            self.stage_seconds = dict(state.get("stage_seconds", {}))
+            self.stages_done = list(state["stages_done"])
+            self._restore_log()
+            self.log(f"resuming {self.checkpoint_path}: stage {state['stage']}, {state['epoch']} epoch(s) done, "
+                     f"step {self.global_step}")
+        elif self.checkpoint_path.is_file() and not resume:
+            raise R2ETError(f"{self.checkpoint_path} exists: pass --resume to continue it, or choose another --out")
+        elif resume:
+            self.log(f"--resume: no checkpoint in {self.out}; starting afresh")
+        if state is None:
+            if self._log_path().exists():
+                self._log_path().unlink()
+            if 1 not in stages:
+                src = Path(init) if init else self.out / "stage1.pt"
+                s1 = self.read_checkpoint(src)
+                if 1 not in s1["stages_done"]:
+                    raise R2ETError(f"{src} holds no finished stage 1")
+                self._load_weights(s1)
+                self.stages_done = [1]
+                self.global_step = int(s1["global_step"])
+                self.elapsed = float(s1["elapsed"])
+                self.stage_seconds = dict(s1.get("stage_seconds", {}))
+        cfg.save(self.out / "config.json")
+        self._print_estimate(stages)
+        ran = False
+        for stage in stages:
+            if stage in self.stages_done:
+                continue
+            if stage == 2 and 1 not in self.stages_done:
+                raise R2ETError("stage 2 needs a finished stage 1")
+            resume_state = state if (state is not None and int(state["stage"]) == stage) else None
+            self._train_stage(stage, resume_state)
+            ran = True
+        if not ran and state is None:
+            return None
+        return self._finish()
+
+    def _print_estimate(self, stages) -> None:
+        cfg = self.config
+        parts, total = [], 0.0
+        for st in stages:
+            s = cfg.stage(st)
+            steps = s.epochs * cfg.steps_per_epoch(st, self.motions.num_windows)
+            sec = CPU_STEP_SECONDS[st] * s.batch_size / 16.0 * steps
+            total += sec
+            parts.append(f"stage {st}: {s.epochs} epochs × {cfg.steps_per_epoch(st, self.motions.num_windows)} steps"
+                         f" (batch {s.batch_size}) ≈ {sec / 60:.0f} min")
+        note = "" if cfg.preset == "cpu" else " (scaled from the cpu preset's step times; other sizes differ)"
+        self.log(f"estimated training time on 2 CPU cores: {total / 60:.0f} min — " + "; ".join(parts) + note)
+
+    # ------------------------------------------------------------------ one stage
+    def _setup_stage(self, stage: int):
+        cfg = self.config
+        s = cfg.stage(stage)
+        milestones = [s.lr_decay_epoch] if s.lr_decay_epoch > 0 else []
+        betas = tuple(cfg.betas)
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        for p in self.model.stage_parameters(stage):
+            p.requires_grad_(True)
+        opt_d = sched_d = None
+        if stage == 1:
+            for p in self.disc.parameters():
+                p.requires_grad_(True)
+            opt_d = torch.optim.Adam(self.disc.parameters(), lr=s.lr, betas=betas)
+            sched_d = torch.optim.lr_scheduler.MultiStepLR(opt_d, milestones, gamma=s.lr_decay)
+        else:
+            for p in self.disc.parameters():
+                p.requires_grad_(False)
+        opt = torch.optim.Adam(self.model.stage_parameters(stage), lr=s.lr, betas=betas)
+        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones, gamma=s.lr_decay)
+        return opt, sched, opt_d, sched_d
+
+    def _train_modes(self, stage: int) -> None:
+        self.model.train()
+        if stage == 1:
+            self.disc.train()
+        else:
+            self.model.skeleton_module.eval()
+            self.disc.eval()
+
+    def _train_stage(self, stage: int, state: dict | None) -> None:
+        cfg = self.config
+        s = cfg.stage(stage)
+        if stage == 1 and not self.normalized:
+            self.model.set_normalization(compute_normalization(self.motions, self.characters))
+            self.normalized = True
+        opt, sched, opt_d, sched_d = self._setup_stage(stage)
+        start_epoch = 0
+        if state is not None:
+            opt.load_state_dict(state["opt"])
+            sched.load_state_dict(state["sched"])
+            if opt_d is not None and state.get("opt_d") is not None:
+                opt_d.load_state_dict(state["opt_d"])
+                sched_d.load_state_dict(state["sched_d"])
+            start_epoch = int(state["epoch"])
+            torch.set_rng_state(state["rng_torch"])
+        steps = cfg.steps_per_epoch(stage, self.motions.num_windows)
+        key = f"stage{stage}"
+        self.log(f"stage {stage}: {s.epochs} epochs × {steps} steps, batch {s.batch_size}, "
+                 f"{self.motions.num_windows} windows, {len(self.characters)} characters")
+        for epoch in range(start_epoch, s.epochs):
+            self._train_modes(stage)
+            rng = np.random.default_rng([cfg.seed, stage, epoch])
+            torch.manual_seed(_seed(cfg.seed, stage, epoch))
+            order = self.sampler.epoch_order(rng, steps * s.batch_size)
+            rows = []
+            bar = None
+            if self.progress:
+                from tqdm import tqdm
+
+                bar = tqdm(total=steps, desc=f"stage {stage} epoch {epoch + 1}/{s.epochs}", unit="step",
+                           dynamic_ncols=True, leave=True)
+            for i in range(steps):
+                t0 = time.perf_counter()
+                batch = self.sampler.batch(rng, order[i * s.batch_size:(i + 1) * s.batch_size])
+                if stage == 1:
+                    terms = self.step_stage1(batch, opt, opt_d)
+                else:
+                    terms = self.step_stage2(batch, opt)
+                dt = time.perf_counter() - t0
+                self.elapsed += dt
+                self.stage_seconds[key] = self.stage_seconds.get(key, 0.0) + dt
+                self.global_step += 1
+                row = {"step": self.global_step, "epoch": epoch + 1, "stage": stage, "lr": opt.param_groups[0]["lr"],
+                       "step_seconds": round(dt, 4), "seconds": round(self.elapsed, 3)}
+                row.update({k: float(v) for k, v in terms.items()})
+                rows.append(row)
+                if bar is not None:
+                    bar.update(1)
+                    if i % 5 == 0 or i == steps - 1:
+                        bar.set_postfix(loss=f"{row['total']:.4g}", s_step=f"{dt:.2f}")
+                if epoch == start_epoch and i == 9 and steps * s.epochs > 20:
+                    recent = [r["step_seconds"] for r in rows[2:]]
+                    left = (s.epochs - epoch) * steps - (i + 1)
+                    msg = f"stage {stage}: {np.mean(recent):.2f} s/step measured → about {left * np.mean(recent) / 60:.0f} min left in this stage"
+                    (bar.write if bar is not None else self.log)(msg)
+            if bar is not None:
+                bar.close()
+            sched.step()
+            if sched_d is not None:
+                sched_d.step()
+            self.rows.extend(rows)
+            self._append_log(rows)
+            if epoch + 1 == s.epochs:
+                self.stages_done.append(stage)
+            ckpt = self._state(stage, epoch + 1, opt, sched, opt_d, sched_d)
+            self._write_checkpoint(ckpt)
+            if epoch + 1 == s.epochs and stage == 1:
+                self._write_checkpoint(ckpt, self.out / "stage1.pt")
+            try:
+                self.plot()
+            except Exception as exc:  # noqa: BLE001 - a plot must never stop training
+                self.log(f"warning: could not plot the curves: {exc}")
+            mean = {k: np.mean([r[k] for r in rows]) for k in ("total",)}
+            self.log(f"stage {stage} epoch {epoch + 1}/{s.epochs}: mean loss {mean['total']:.4g}, "
+                     f"{self.stage_seconds[key] / 60:.1f} min in this stage")
+        if s.epochs == 0 and stage not in self.stages_done:
+            self.stages_done.append(stage)
+            self._write_checkpoint(self._state(stage, 0, opt, sched, opt_d, sched_d))
+            if stage == 1:
+                self._write_checkpoint(self._state(stage, 0, opt, sched, opt_d, sched_d), self.out / "stage1.pt")
+
+    # ------------------------------------------------------------------ steps
+    def _forward(self, batch):
+        return self.model(batch.q_A, batch.gamma_A, batch.gamma_B, batch.phi_A, batch.phi_B, strength=1.0)
+
+    def stage1_losses(self, batch, out=None) -> dict[str, torch.Tensor]:
+        """Stage-1 loss terms (generator side) of a batch."""
+        cfg, w = self.config, self.config.weights
+        out = self._forward(batch) if out is None else out
+        q = out.q_sem
+        terms = {
+            "rec": L.reconstruction_loss(q, batch),
+            "rot": L.twist_loss(q, cfg.twist_limit_deg),
+            "sem": L.semantic_loss(q, batch.gamma_B, batch.q_A, batch.gamma_A),
+        }
+        with torch.no_grad():
+            real = L.motion_features(batch.q_A, batch.gamma_A, batch.vel_A, batch.height_A)
+        fake = L.motion_features(q, batch.gamma_B, batch.vel_B, batch.height_B)
+        terms["adv"] = L.generator_loss(self.disc, fake)
+        terms["total"] = w.adv * terms["adv"] + w.rec * terms["rec"] + w.rot * terms["rot"] + w.sem * terms["sem"]
+        terms["_real"], terms["_fake"] = real, fake
+        return terms
+
+    def step_stage1(self, batch, opt, opt_d) -> dict[str, float]:
+        cfg = self.config
+        terms = self.stage1_losses(batch)
+        opt.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        params = self.model.stage_parameters(1)
+        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        opt.step()
+        d_loss, real_s, fake_s = L.discriminator_loss(self.disc, terms["_real"], terms["_fake"])
+        stepped = bool(fake_s.max() > cfg.disc_threshold)
+        opt_d.zero_grad(set_to_none=True)
+        if stepped:
+            d_loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.disc.parameters(), cfg.grad_clip)
+            opt_d.step()
+        result = {k: float(v.detach()) for k, v in terms.items() if not k.startswith("_")}
+        result.update(d_loss=float(d_loss.detach()), d_real=float(real_s.mean()), d_fake=float(fake_s.mean()),
+                      d_stepped=float(stepped))
+        return result
+
+    def stage2_losses(self, batch, out=None, route: bool = True) -> dict[str, torch.Tensor]:
+        """Stage-2 terms: L_ret's parts, the (routed) repulsive/attractive terms and ``total``."""
+        cfg, w = self.config, self.config.weights
+        out = self._forward(batch) if out is None else out
+        q = out.q
+        terms = {
+            "cons": L.consistency_loss(q, out.q_sem, batch),
+            "rot": L.twist_loss(q, cfg.twist_limit_deg),
+            "reg": L.gate_regularizer(out.w),
+            "adv": L.generator_loss(self.disc, L.motion_features(q, batch.gamma_B, batch.vel_B, batch.height_B)),
+        }
+        terms["ret"] = w.adv * terms["adv"] + w.cons * terms["cons"] + w.rot * terms["rot"] + w.reg * terms["reg"]
+        contact = L.contact_masks(batch, self.characters, cfg.contact_threshold)
+        shape = L.shape_terms(out, batch, self.characters, dead_zones=cfg.dead_zones, scale=cfg.penetration_scale,
+                              contact=contact, attract_truncation=cfg.attract_truncation,
+                              gate_factor=w.gate_shape, route=route)
+        terms.update(shape)
+        rep = sum(shape[f"R_{limb}"] for limb in LIMBS)
+        terms["total"] = terms["ret"] + w.repulsive * rep + w.attractive * shape["attract"]
+        terms["contact_frac"] = torch.stack([m.float().mean() for m in contact.values()]).mean()
+        return terms
+
+    def step_stage2(self, batch, opt) -> dict[str, float]:
+        terms = self.stage2_losses(batch)
+        opt.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        torch.nn.utils.clip_grad_norm_(self.model.stage_parameters(2), self.config.grad_clip)
+        opt.step()
+        return {k: float(v.detach()) for k, v in terms.items() if k != "ret"}
+
+    # ------------------------------------------------------------------ the end
+    def _finish(self) -> Path:
+        from ..core.model_io import export_numpy, save_model
+
+        cfg = self.config
+        meta = {
+            "name": f"R²ET ({cfg.preset} preset)",
+            "licence": "CC BY-NC 4.0 (non-commercial use only)",
+            "licence_note": DATA_LICENCE,
+            "training_data": {
+                "motions": "Bandai Namco Research Motion Dataset (https://github.com/BandaiNamcoResearchInc/"
+                           "Bandai-Namco-Research-Motiondataset), © 2022 Bandai Namco Research Inc., CC BY-NC 4.0",
+                "clips": int(len(self.motions.clip_lengths)),
+                "frames": self.motions.num_frames,
+                "windows": self.motions.num_windows,
+                "characters": [c.name for c in self.characters],
+                **self.data_info,
+            },
+            "train_config": cfg.to_dict(),
+            "stages": list(self.stages_done),
+            "steps": self.global_step,
+            "training_seconds": round(self.elapsed, 1),
+            "stage_seconds": {k: round(v, 1) for k, v in self.stage_seconds.items()},
+            "torch_threads": int(cfg.threads),
+            "torch": torch.__version__,
+            "git_commit": _git_commit(),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        }
+        self.model.eval()
+        path = save_model(self.out / "final.pt", self.model, meta=meta)
+        export_numpy(self.out / "final.npz", self.model)
+        self.log(f"wrote {path} and {self.out / 'final.npz'} ({self.elapsed / 60:.1f} min of training)")
+        return path
