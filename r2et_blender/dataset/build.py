@@ -24,7 +24,7 @@ import numpy as np
 
 from . import bandai
 
-BUILD_VERSION = "3"
+BUILD_VERSION = "4"
 FPS = 30.0
 TRAIN_WINDOW, TRAIN_STRIDE = 60, 30
 EVAL_WINDOW = 120
@@ -59,18 +59,27 @@ def _digest(*parts: bytes) -> str:
 _TEMPLATE = None  # Rig of the template clip, set before forking
 
 
-def _signature(arm) -> bytes:
-    """Skeleton signature: bone names, parents and bone offsets — but not the place of the
-    root's children (BVH files put the clip's start position there). Rest orientations may
-    differ (the importer orients leaf and root bones per file): :func:`rig.rebind` handles them."""
+def _signature(arm) -> tuple[str, np.ndarray]:
+    """Skeleton signature: bone names and parents, and bone offsets (armature units) — but not
+    the place of the root's children (BVH files put the clip's start position there). Rest
+    orientations may differ (the importer orients leaf and root bones per file):
+    :func:`rig.rebind` handles them."""
     from ..blender import scene_reader
 
-    parts = []
+    names, offsets = [], []
     for b in scene_reader.ordered_bones(arm):
         top = b.parent is None or b.parent.parent is None
-        local = np.zeros(3) if top else np.array(b.head_local) - np.array(b.parent.head_local)
-        parts.append(f"{b.name}|{b.parent.name if b.parent else ''}|{(np.round(local, 2) + 0.0).tolist()}")
-    return "\n".join(parts).encode()
+        names.append(f"{b.name}|{b.parent.name if b.parent else ''}")
+        offsets.append(np.zeros(3) if top else np.array(b.head_local) - np.array(b.parent.head_local))
+    return "\n".join(names), np.array(offsets)
+
+
+def _same_skeleton(a: tuple[str, np.ndarray], b: tuple[str, np.ndarray]) -> bool:
+    """Same bones, and offsets equal within 0.5 % of the skeleton's size (capture noise)."""
+    if a[0] != b[0]:
+        return False
+    size = max(float(np.linalg.norm(a[1], axis=1).sum()), 1e-9)
+    return bool(np.abs(a[1] - b[1]).max() <= 0.005 * size)
 
 
 def read_clip(path: Path, template=None):
@@ -82,7 +91,7 @@ def read_clip(path: Path, template=None):
     bpy.ops.wm.read_homefile(use_empty=True)
     arm = file_io.pick_armature(file_io.import_file(path), role="source", path=path)
     rig = None
-    if template is not None and _signature(arm) == template[0]:
+    if template is not None and _same_skeleton(_signature(arm), template[0]):
         from ..core.rig import rebind
 
         bones = [arm.data.bones[n] for n in template[1].bone_names]
@@ -137,7 +146,7 @@ def build(shared: Path, cache: Path, *, limit: int | None = None, jobs: int = 2,
         template_path = bandai.unpack_member(shared, cache, "train", bandai.TEMPLATE_CLIP)
     _, rig, arm = read_clip(template_path)
     _TEMPLATE = (_signature(arm), rig)
-    template_key = _digest(_TEMPLATE[0], rig.alignment.round(6).tobytes())
+    template_key = _digest(_TEMPLATE[0][0].encode(), _TEMPLATE[0][1].round(3).tobytes(), rig.alignment.round(6).tobytes())
     clip_dir = Path(cache) / "dataset" / "clips"
     clip_dir.mkdir(parents=True, exist_ok=True)
     targets = {}
