@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--method", "-m", default="copy", help="retargeting method (see `methods`)")
     rt.add_argument("--fps", type=float, default=None, help="sampling rate (default: the source's frame rate)")
     rt.add_argument("--no-extras", action="store_true", help="do not copy bones outside the 22 (fingers, ...)")
+    rt.add_argument("--source-mapping", type=Path, metavar="JSON",
+                    help="bone mapping of the source rig (saved with `mapping --save`, edited as needed)")
+    rt.add_argument("--target-mapping", type=Path, metavar="JSON", help="bone mapping of the target rig")
     rt.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     sub.add_parser("methods", help="list the retargeting methods")
     for name, (_, text) in SUBPROGRAMS.items():
@@ -119,6 +122,14 @@ def run_retarget(args: argparse.Namespace) -> int:
     except Exception as exc:
         print(f"error: {_one_line(exc)}", file=err)
         return 2
+    from .core.mapping import BoneMapping
+
+    try:
+        src_map = BoneMapping.load(args.source_mapping) if args.source_mapping else None
+        tgt_map = BoneMapping.load(args.target_mapping) if args.target_mapping else None
+    except Exception as exc:
+        print(f"error: {_one_line(exc)}", file=err)
+        return 2
     sources = [Path(s) for s in args.source]
     target = Path(args.target)
     batch = len(sources) > 1
@@ -137,7 +148,7 @@ def run_retarget(args: argparse.Namespace) -> int:
     with contextlib.redirect_stderr(sys.stdout):
         # A bad target fails every source: say so once.
         try:
-            scene_reader.read_rig(_load_target(file_io, target), role="target")
+            scene_reader.read_rig(_load_target(file_io, target), role="target", mapping=tgt_map)
         except Exception as exc:
             print(_error_line(target, exc), file=err)
             return 1
@@ -148,7 +159,8 @@ def run_retarget(args: argparse.Namespace) -> int:
                 target_arm = _load_target(file_io, target)
                 source_arm = file_io.pick_armature(file_io.import_file(src), role="source", path=src)
                 report = pipeline.retarget_objects(source_arm, target_arm, method=args.method, fps=args.fps,
-                                                   copy_extras=not args.no_extras)
+                                                   copy_extras=not args.no_extras, source_mapping=src_map,
+                                                   target_mapping=tgt_map)
                 start, end = scene_reader.action_range(target_arm)
                 file_io.export_file(out, target_arm, scene_reader.skinned_meshes(target_arm),
                                     (int(round(start)), int(round(end))))

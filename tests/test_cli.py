@@ -281,3 +281,37 @@ def test_subprocess_batch(inputs, tmp_path):
     others = [ln for ln in stderr_lines(proc.stderr) if not ln.startswith("error:")]
     # Besides the error: the progress bar and one summary line per written file.
     assert all("clip" in ln or ln.startswith("short_bye.bvh: copy:") for ln in others), proc.stderr
+
+
+def test_saved_and_edited_mapping_is_reused(tmp_path, bandai_clip, capsys):
+    """`mapping --save` then `retarget --source-mapping`: an edited entry is honoured, a bad one
+    is one clear error."""
+    import json
+
+    from r2et_blender.cli import main
+
+    clip = bandai_clip("dataset-1_bye_feminine_001.bvh")
+    saved = tmp_path / "bandai.json"
+    assert main(["mapping", str(clip), "--save", str(saved)]) == 0
+    data = json.loads(saved.read_text())
+    data["joints"].pop("Neck")  # optional joint removed by the user
+    saved.write_text(json.dumps(data))
+    target = tmp_path / "target.glb"
+    import bpy
+
+    import rigs
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    arm, mesh = rigs.build_character("mixamo", "T")
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(ob in (arm, mesh))
+    bpy.ops.export_scene.gltf(filepath=str(target), use_selection=True, export_format="GLB")
+    out = tmp_path / "out.blend"
+    assert main(["retarget", "-s", str(clip), "-t", str(target), "-o", str(out), "--fps", "10",
+                 "--source-mapping", str(saved), "-q"]) == 0
+    assert out.is_file()
+    data["joints"]["Head"] = "NoSuchBone"
+    saved.write_text(json.dumps(data))
+    assert main(["retarget", "-s", str(clip), "-t", str(target), "-o", str(out), "--fps", "10",
+                 "--source-mapping", str(saved), "-q"]) == 1
+    assert "NoSuchBone" in capsys.readouterr().err

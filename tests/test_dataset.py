@@ -83,3 +83,27 @@ def test_clip_matches_the_scene_reader(small_build, empty_scene):
         assert np.allclose(z["rotations"], fm.rotations, atol=1e-6)
         assert np.allclose(z["velocity"], fm.velocity, atol=1e-6)
     assert bandai.TEMPLATE_CLIP.startswith("dataset-2")
+
+
+def test_character_tensors_from_a_bundled_character(tmp_path):
+    """Per-character tensors through the scene reader, cached by file content."""
+    from pathlib import Path
+
+    from r2et_blender.core import body, skeleton as S
+    from r2et_blender.dataset import characters as C
+
+    glb = Path(__file__).resolve().parents[1] / "assets" / "characters" / "stocky_man.glb"
+    (t,) = C.build_characters([glb], tmp_path, progress=False)
+    assert t.name == "stocky_man" and t.split == "val"
+    assert t.offsets.shape == (22, 3) and t.present.all() and t.phi.shape == (22, 3)
+    assert t.weights.shape == (len(t.vertices), 22) and np.allclose(t.weights.sum(1), 1, atol=1e-5)
+    assert set(t.vertex_sets) == set(S.VERTEX_SETS) and len(t.vertex_sets["hands"]) > 0
+    assert t.fields.num_parts >= 4
+    assert 1.2 < t.height < 2.1  # the reference height: Hips→Head chain + left leg bone lengths
+    # Cached: a second call loads the same file without rebuilding.
+    cached = list((tmp_path / "dataset" / "characters").glob("stocky_man.*.npz"))
+    assert len(cached) == 1
+    mtime = cached[0].stat().st_mtime
+    (again,) = C.build_characters([glb], tmp_path, progress=False)
+    assert cached[0].stat().st_mtime == mtime and np.array_equal(again.vertices, t.vertices)
+    assert isinstance(again.fields, body.BodyFields)

@@ -304,7 +304,7 @@ def test_repulsive_zero_in_tpose_positive_when_pushed(train_chars):
     for j in (J["LeftArm"], J["RightArm"], J["LeftUpLeg"], J["RightUpLeg"]):
         assert q.grad[0, 0, j].abs().sum() > 0
     # dead zones act per frame: frames 0-1 penetrate (R = their mean / 4 frames), 2-3 do not
-    value = float(terms["R_left_arm"]) * 4 / 2  # mean of the two penetrating frames
+    value = float(terms["R_left_arm"].detach()) * 4 / 2  # mean of the two penetrating frames
     half = L.shape_terms(FakeOut(q.detach()), batch, train_chars, dead_zones=(0.5 * value, 1e6, 1e6, 1e6),
                          route=False)
     assert float(half["R_left_arm"]) > 0 and float(half["R_right_arm"]) == 0.0

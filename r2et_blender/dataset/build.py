@@ -214,12 +214,22 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="first N clips per split (for a quick subset)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--split", choices=("train", "val"), action="append", help="only these splits")
+    ap.add_argument("--characters", type=Path, default=bandai.REPO_ROOT / "assets" / "characters",
+                    help="folder of character files (.glb + .json card) for the per-character tensors")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     counts = build(args.shared, args.cache, limit=args.limit, jobs=args.jobs, progress=not args.quiet,
                    splits=tuple(args.split or ("train", "val")))
     for c in counts.values():
         print(c.line())
+    from .characters import build_characters
+
+    files = sorted(Path(args.characters).glob("*.glb"))
+    tensors = build_characters(files, args.cache, progress=not args.quiet)
+    by_split: dict[str, int] = {}
+    for t in tensors:
+        by_split[t.split or "-"] = by_split.get(t.split or "-", 0) + 1
+    print("characters: " + ", ".join(f"{n} {k}" for k, n in sorted(by_split.items())))
     return 0
 
 

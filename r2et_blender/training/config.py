@@ -97,6 +97,14 @@ class TrainConfig:
     """Vertices sampled per limb (and per hand) per character per step."""
     threads: int = 2
 
+    def __post_init__(self) -> None:
+        # canonical form: every model field present, the model's window = the training window
+        data = dict(self.model)
+        data["window"] = int(self.window)
+        self.model = R2ETConfig.from_dict(data).to_dict()
+        self.betas = tuple(float(b) for b in self.betas)
+        self.dead_zones = tuple(float(d) for d in self.dead_zones)
+
     # ------------------------------------------------------------------ derived
     def model_config(self) -> R2ETConfig:
         data = dict(self.model)
