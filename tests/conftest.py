@@ -109,3 +109,17 @@ def installed_extension(built_extension_zip):
     # Uninstall (disables it too), so that a non-hermetic BLENDER_USER_RESOURCES is left clean.
     repos = [r.module for r in bpy.context.preferences.extensions.repos]
     bpy.ops.extensions.package_uninstall(repo_index=repos.index("user_default"), pkg_id="r2et_blender")
+
+
+def export_test_character(path: Path, **build_kwargs) -> Path:
+    """Build a test character (tests/rigs.py) in an empty scene and export it as .glb."""
+    import bpy
+
+    import rigs
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    arm, mesh = rigs.build_character(**build_kwargs)
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(ob in (arm, mesh))
+    bpy.ops.export_scene.gltf(filepath=str(path), use_selection=True, export_format="GLB")
+    return path

@@ -16,16 +16,11 @@ def bench_inputs(tmp_path_factory, bandai_clip):
 
     from r2et_blender.bench import cli
 
+    from conftest import export_test_character
+
     out = tmp_path_factory.mktemp("bench_chars")
-    files = []
-    for name, kw in (("slim", dict(convention="mixamo", rest="T", height=1.65, width_scale=0.85)),
-                     ("bulky", dict(convention="ue", rest="A", height=1.8, width_scale=1.6))):
-        bpy.ops.wm.read_homefile(use_empty=True)
-        arm, mesh = rigs.build_character(**kw)
-        for ob in bpy.context.view_layer.objects:
-            ob.select_set(ob in (arm, mesh))
-        files.append(out / f"{name}.glb")
-        bpy.ops.export_scene.gltf(filepath=str(files[-1]), use_selection=True, export_format="GLB")
+    files = [export_test_character(out / "slim.glb", convention="mixamo", rest="T", height=1.65, width_scale=0.85),
+             export_test_character(out / "bulky.glb", convention="ue", rest="A", height=1.8, width_scale=1.6)]
     characters = cli.load_file_characters(files)
     motions = cli.load_file_motions([bandai_clip("dataset-1_bye_feminine_001.bvh")])
     return characters, motions, files

@@ -30,17 +30,11 @@ def test_demo_motion_is_well_formed():
 def character_files(tmp_path_factory):
     import bpy
 
+    from conftest import export_test_character
+
     out = tmp_path_factory.mktemp("demo_chars")
-    paths = {}
-    for name, kw in (("slim", dict(convention="mixamo", rest="T", height=1.65, width_scale=0.85)),
-                     ("bulky", dict(convention="mixamo", rest="A", height=1.8, width_scale=1.6))):
-        bpy.ops.wm.read_homefile(use_empty=True)
-        arm, mesh = rigs.build_character(**kw)
-        for ob in bpy.context.view_layer.objects:
-            ob.select_set(ob in (arm, mesh))
-        paths[name] = out / f"{name}.glb"
-        bpy.ops.export_scene.gltf(filepath=str(paths[name]), use_selection=True, export_format="GLB")
-    return paths
+    return {"slim": export_test_character(out / "slim.glb", convention="mixamo", rest="T", height=1.65, width_scale=0.85),
+            "bulky": export_test_character(out / "bulky.glb", convention="mixamo", rest="A", height=1.8, width_scale=1.6)}
 
 
 def test_demo_writes_blend_glb_and_a_contact_sheet(character_files, tmp_path):

@@ -82,16 +82,7 @@ def read_rig(obj, *, mapping: mapping_mod.BoneMapping | None = None,
     """
     _check_armature(obj, role)
     bones = ordered_bones(obj)
-    pairs = [(b.name, b.parent.name if b.parent else None) for b in bones]
-    if mapping is None:
-        try:
-            mapping = mapping_mod.detect_mapping(pairs, overrides=overrides)
-        except MappingError as exc:
-            raise MappingError(f"{role} '{obj.name}': {exc}") from None
-    index = {b.name: i for i, b in enumerate(bones)}
-    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
-    rest = np.array([_matrix(b.matrix_local) for b in bones])
-    tails = np.array([list(b.tail_local) for b in bones], dtype=np.float64)
+    mapping, parents, rest, tails = _rest_data(obj, bones, mapping, overrides, role)
     w = world_from_armature(obj)
     scene = bpy.context.scene
     current = (scene.frame_current, scene.frame_subframe)
@@ -112,6 +103,21 @@ def read_rig(obj, *, mapping: mapping_mod.BoneMapping | None = None,
         rest_tails=tails, reference_pose=ref_pose, reference_world=ref_world,
         reference_label=label, preset=mapping.preset, connected=[b.use_connect for b in bones],
     )
+
+
+def _rest_data(obj, bones, mapping, overrides, role):
+    """Mapping (detected unless given), parent indices, rest matrices and rest tails."""
+    if mapping is None:
+        pairs = [(b.name, b.parent.name if b.parent else None) for b in bones]
+        try:
+            mapping = mapping_mod.detect_mapping(pairs, overrides=overrides)
+        except MappingError as exc:
+            raise MappingError(f"{role} '{obj.name}': {exc}") from None
+    index = {b.name: i for i, b in enumerate(bones)}
+    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
+    rest = np.array([_matrix(b.matrix_local) for b in bones])
+    tails = np.array([list(b.tail_local) for b in bones], dtype=np.float64)
+    return mapping, parents, rest, tails
 
 
 def _set_frame(scene, frame: float) -> None:
@@ -172,16 +178,7 @@ def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
 
 
 def _read_rig_with_reference(obj, bones, mapping, mats, worlds, frames) -> Rig:
-    pairs = [(b.name, b.parent.name if b.parent else None) for b in bones]
-    if mapping is None:
-        try:
-            mapping = mapping_mod.detect_mapping(pairs)
-        except MappingError as exc:
-            raise MappingError(f"source '{obj.name}': {exc}") from None
-    index = {b.name: i for i, b in enumerate(bones)}
-    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
-    rest = np.array([_matrix(b.matrix_local) for b in bones])
-    tails = np.array([list(b.tail_local) for b in bones], dtype=np.float64)
+    mapping, parents, rest, tails = _rest_data(obj, bones, mapping, None, "source")
     rig = rig_mod.make_rig(obj.name, [b.name for b in bones], parents, rest, worlds[0], mapping.joints,
                            rest_tails=tails, reference_pose=mats, reference_world=worlds,
                            reference_label="sampled frame", preset=mapping.preset,

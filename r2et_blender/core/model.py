@@ -31,6 +31,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .torch_ops import qmul, qnormalize
+
 from . import skeleton
 from .errors import R2ETError
 from .methods import scaled_root_trajectory
@@ -232,24 +234,10 @@ def preset_config(name: str) -> R2ETConfig:
 # ============================================================================ torch quaternions
 
 
-def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product ``a ⊗ b`` of ``(..., 4)`` tensors (applies ``b`` first, then ``a``)."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        dim=-1,
-    )
-
-
-def quat_normalize(q: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
-    """``q / |q|`` over the last axis (norms below ``eps`` divide by ``eps``)."""
-    return q / q.norm(dim=-1, keepdim=True).clamp_min(eps)
+quat_mul = qmul
+"""Hamilton product ``a ⊗ b`` of ``(..., 4)`` tensors (:func:`.torch_ops.qmul`)."""
+quat_normalize = qnormalize
+"""``q / |q|`` over the last axis (:func:`.torch_ops.qnormalize`)."""
 
 
 def quat_canonical(q: torch.Tensor) -> torch.Tensor:
