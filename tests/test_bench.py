@@ -6,17 +6,13 @@ import json
 import numpy as np
 import pytest
 
-import rigs
 from r2et_blender.core import metrics, quaternion as Q
 
 
 @pytest.fixture(scope="module")
 def bench_inputs(tmp_path_factory, bandai_clip):
-    import bpy
-
-    from r2et_blender.bench import cli
-
     from conftest import export_test_character
+    from r2et_blender.bench import cli
 
     out = tmp_path_factory.mktemp("bench_chars")
     files = [export_test_character(out / "slim.glb", convention="mixamo", rest="T", height=1.65, width_scale=0.85),

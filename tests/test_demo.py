@@ -4,9 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import rigs
 from r2et_blender.core import demo_motion as D
-from r2et_blender.core import skeleton as S
 
 
 def test_demo_motion_is_well_formed():
@@ -28,8 +26,6 @@ def test_demo_motion_is_well_formed():
 
 @pytest.fixture(scope="module")
 def character_files(tmp_path_factory):
-    import bpy
-
     from conftest import export_test_character
 
     out = tmp_path_factory.mktemp("demo_chars")

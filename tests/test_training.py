@@ -122,14 +122,15 @@ def test_sampler_pairing_scaling_and_determinism(motions, train_chars):
     assert 0.35 < float(b1.same.float().mean()) < 0.65
     assert np.all((b1.char_A == b1.char_B) == b1.same.numpy())
     # the motion is played on A as a copy; root velocity scales with height
-    start = motions.windows[0]
+    start = motions.windows[b1.window_index[0]]
     assert torch.equal(b1.q_A[0], torch.as_tensor(motions.rotations[start:start + WINDOW]))
+    assert np.all(np.diff(b1.char_B) >= 0)  # grouped by target
     ratio = b1.vel_B[..., :3] / b1.vel_A[..., :3].where(b1.vel_A[..., :3].abs() > 1e-6, torch.ones(()))
     expect = (b1.height_B / b1.height_A)[:, None, None].expand_as(ratio)
     ok = b1.vel_A[..., :3].abs() > 1e-6
     assert torch.allclose(ratio[ok], expect[ok], rtol=1e-4)
     assert torch.equal(b1.vel_A[..., 3], b1.vel_B[..., 3])
-    perf = motions.performer_heights[motions.clip_of_window[0]]
+    perf = motions.performer_heights[motions.clip_of_window[b1.window_index[0]]]
     assert torch.allclose(b1.vel_A[0, :, :3], torch.as_tensor(motions.velocity[start:start + WINDOW, :3])
                           * b1.height_A[0] / perf, rtol=1e-5)
     assert all(len(v) <= 8 for s in b1.samples.values() for v in s.values())

@@ -211,6 +211,9 @@ class BatchSampler:
         same = rng.random(b) < self.same_prob if nc > 1 else np.ones(b, dtype=bool)
         other = rng.integers(0, max(1, nc - 1), size=b)
         char_b = np.where(same, char_a, np.where(other >= char_a, other + 1, other) if nc > 1 else char_a)
+        # grouped by target character (contiguous slices in the shape losses); a batch is a set
+        order = np.argsort(char_b, kind="stable")
+        window_index, char_a, char_b, same = window_index[order], char_a[order], char_b[order], same[order]
         starts = m.windows[window_index]
         frames = starts[:, None] + np.arange(t)[None]
         q = torch.as_tensor(m.rotations[frames])

@@ -217,6 +217,19 @@ def gate_regularizer(w: torch.Tensor) -> torch.Tensor:
     return (w ** 2).sum() / (2.0 * w.shape[0])
 
 
+def _groups(chars: np.ndarray):
+    """(character, index) per distinct character of a batch; the index is a slice when the
+    character's samples are contiguous (the sampler sorts batches by target), which avoids a
+    gather and its scatter in the backward pass."""
+    chars = np.asarray(chars)
+    for c in np.unique(chars):
+        idx = np.flatnonzero(chars == c)
+        if idx[-1] - idx[0] + 1 == len(idx):
+            yield int(c), slice(int(idx[0]), int(idx[-1]) + 1)
+        else:
+            yield int(c), torch.as_tensor(idx)
+
+
 def _zero_root(q: torch.Tensor) -> torch.Tensor:
     return q.new_zeros(q.shape[:-2] + (3,))
 
@@ -228,15 +241,16 @@ def contact_masks(batch: Batch, characters: Sequence[TrainCharacter], threshold:
     out = {name: torch.zeros(b, t, dtype=torch.bool) for name in HAND_JOINTS}
     with torch.no_grad():
         rot, pos = forward_kinematics(batch.q_A, batch.gamma_A[:, None], root=_zero_root(batch.q_A))
-        for c in np.unique(batch.char_A):
-            idx = torch.as_tensor(np.flatnonzero(batch.char_A == c))
-            ch = characters[int(c)]
-            for name in HAND_JOINTS:
-                verts = batch.samples[int(c)][name]
-                if len(verts) == 0 or ch.sampler.num_parts == 0:
-                    continue
-                x = skin(ch.vertices, ch.weights, ch.tpose, rot[idx], pos[idx], vertex_indices=verts)
-                d = ch.sampler.outside(x, rot[idx], pos[idx], truncate=False)
+        for c, idx in _groups(batch.char_A):
+            ch = characters[c]
+            names = [n for n in HAND_JOINTS if len(batch.samples[c][n])]
+            if not names or ch.sampler.num_parts == 0:
+                continue
+            counts = [len(batch.samples[c][n]) for n in names]
+            verts = np.concatenate([batch.samples[c][n] for n in names])
+            x = skin(ch.vertices, ch.weights, ch.tpose, rot[idx], pos[idx], vertex_indices=verts)
+            d_all = ch.sampler.outside(x, rot[idx], pos[idx], truncate=False)
+            for name, d in zip(names, torch.split(d_all, counts, dim=-1)):
                 out[name][idx] = (d < threshold).any(-1)
     return out
 
@@ -290,36 +304,45 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
     zero = stacked.sum() * 0.0
     rep = {limb: zero for limb in LIMBS}
     attract = zero
-    for c in np.unique(batch.char_B):
-        idx = torch.as_tensor(np.flatnonzero(batch.char_B == c))
+    hands = list(HAND_JOINTS)
+    for c, idx in _groups(batch.char_B):
         ch = characters[int(c)]
         if ch.sampler.num_parts == 0:
             continue
         hb = h_b[idx][:, None]
         samples = batch.samples[int(c)]
+        # each limb's vertices skinned with its own version, sampled in one call (the body parts'
+        # transforms are the same in every version and do not depend on the trained modules)
+        pts, counts = [], []
         for k, limb in enumerate(LIMBS):
             verts = samples[limb]
-            if len(verts) == 0:
-                continue
-            x = skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=verts)
-            d = ch.sampler.inside(x, rot[k, idx], pos[k, idx])           # (n, T, V)
-            per_frame = d.mean(-1) * scale / hb
-            per_frame = torch.where(per_frame > float(dead_zones[k]), per_frame, torch.zeros_like(per_frame))
-            rep[limb] = rep[limb] + per_frame.mean(-1).sum()
+            counts.append(len(verts))
+            if len(verts):
+                pts.append(skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=verts))
+        if pts:
+            d_all = ch.sampler.inside(torch.cat(pts, dim=-2), rot[0, idx], pos[0, idx])   # (n, T, ΣV)
+            for k, (limb, d) in enumerate(zip(LIMBS, torch.split(d_all, counts, dim=-1))):
+                if counts[k] == 0:
+                    continue
+                per_frame = d.mean(-1) * scale / hb
+                per_frame = torch.where(per_frame > float(dead_zones[k]), per_frame, torch.zeros_like(per_frame))
+                rep[limb] = rep[limb] + per_frame.mean(-1).sum()
         if contact is None:
             continue
+        masks = [contact[name][idx].to(stacked.dtype) for name in hands]
+        counts = [len(samples[name]) if bool(m.any()) else 0 for name, m in zip(hands, masks)]
+        if not sum(counts):
+            continue
         k = len(LIMBS)
-        for name in HAND_JOINTS:
-            verts = samples[name]
-            m = contact[name][idx].to(stacked.dtype)
-            if len(verts) == 0 or not bool(m.any()):
-                continue
-            x = skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=verts)
-            d = ch.sampler.outside(x, rot[k, idx], pos[k, idx], truncate=True)
-            if attract_truncation < ch.sampler.truncation:
-                d = torch.where(d < attract_truncation, d, torch.zeros_like(d))
-            per_frame = d.mean(-1) * scale / hb * m
-            attract = attract + 0.5 * per_frame.mean(-1).sum()
+        verts = np.concatenate([samples[name] if n else samples[name][:0] for name, n in zip(hands, counts)])
+        x = skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=verts)
+        d_all = ch.sampler.outside(x, rot[k, idx], pos[k, idx], truncate=True)
+        if attract_truncation < ch.sampler.truncation:
+            d_all = torch.where(d_all < attract_truncation, d_all, torch.zeros_like(d_all))
+        for n, m, d in zip(counts, masks, torch.split(d_all, counts, dim=-1)):
+            if n:
+                per_frame = d.mean(-1) * scale / hb * m
+                attract = attract + 0.5 * per_frame.mean(-1).sum()
     result = {f"R_{limb}": rep[limb] / b for limb in LIMBS}
     result["attract"] = attract / b
     return result
