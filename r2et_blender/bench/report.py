@@ -94,7 +94,8 @@ def plots(results: dict, out: Path) -> list[Path]:
             ax.axvline(f, color="0.85", lw=3, zorder=0)
         ax.set_xlabel("frame")
         ax.set_ylabel("left hand height (cm)")
-        ax.set_title(f"{first['window']}: {first['pair'][0]} → {first['pair'][1]} (grey: A's hand on its body)")
+        ax.set_title(f"{first['window']}: {first['pair'][0]} → {first['pair'][1]}\n(grey: A's hand on its body)",
+                     fontsize=9)
         ax.legend(fontsize=8)
         fig.tight_layout()
         paths.append(out / "left_hand_height.png")

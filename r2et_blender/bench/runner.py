@@ -49,7 +49,8 @@ def windows_of(motion: Motion, size: int = WINDOW) -> list[Motion]:
     out = []
     for s in starts:
         e = min(s + size, t)
-        out.append(Motion(name=f"{motion.name}@{s}", rotations=motion.rotations[s:e],
+        name = motion.name if len(starts) == 1 else f"{motion.name}@{s}"
+        out.append(Motion(name=name, rotations=motion.rotations[s:e],
                           root_positions=motion.root_positions[s:e], fps=motion.fps, offsets=motion.offsets))
     return out
 

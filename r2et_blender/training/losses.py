@@ -13,7 +13,8 @@ joints; positions in metres, divided by the character height where a loss compar
   (:data:`r2et_blender.core.tpose.TPOSE_DIRECTIONS`; local frames are world-aligned in the
   T-pose, so that is also the bone axis in the joint's own frame).
 - :func:`semantic_loss` (L_sem): per frame the 22×22 root-centred joint distance matrix with rows
-  divided by their sums; MSE between source and retarget.
+  divided by their sums; squared L2 norm of the difference between source and retarget (summed
+  over the matrix entries), averaged over frames.
 - Adversarial: :func:`world_positions` integrates the root motion (yaw rate and facing-frame
   velocity → world), :func:`motion_features` makes the discriminator input (mean joint position
   per frame ÷ height), :func:`generator_loss` / :func:`discriminator_loss` are vanilla GAN BCE.
@@ -148,11 +149,13 @@ def semantic_matrix(positions: torch.Tensor, eps: float = 1e-9) -> torch.Tensor:
 
 
 def semantic_loss(q: torch.Tensor, offsets: torch.Tensor, q_src: torch.Tensor, offsets_src: torch.Tensor) -> torch.Tensor:
-    """L_sem between the retarget (q on ``offsets``) and the source (q_src on ``offsets_src``)."""
+    """L_sem between the retarget (q on ``offsets``) and the source (q_src on ``offsets_src``):
+    per frame the squared L2 norm of the difference of the two normalised distance matrices
+    (sum over the 22×22 entries), averaged over frames and samples."""
     s = semantic_matrix(local_positions(q, offsets))
     with torch.no_grad():
         s_src = semantic_matrix(local_positions(q_src, offsets_src))
-    return ((s - s_src) ** 2).mean()
+    return ((s - s_src) ** 2).sum((-1, -2)).mean()
 
 
 # ----------------------------------------------------------------------------- adversarial
