@@ -3,7 +3,6 @@ and the produced model file. Synthetic data only (ellipsoid characters, random s
 tiny networks, CPU, one thread."""
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
@@ -325,10 +324,10 @@ def test_contact_and_attractive(train_chars):
     none = {k: torch.zeros_like(v) for k, v in contact.items()}
     qq = q.clone().requires_grad_(True)
     t0 = L.shape_terms(FakeOut(qq), batch, train_chars, contact=none, route=False)
-    assert float(t0["attract"]) == 0.0
+    assert float(t0["attract"].detach()) == 0.0
     wide = manual_batch(train_chars, q, [0], [1])  # the hands of a broader B: some in, some near
     t1 = L.shape_terms(FakeOut(qq), wide, train_chars, contact=contact, route=False)
-    assert float(t1["attract"]) > 0
+    assert float(t1["attract"].detach()) > 0
     t1["attract"].backward()
     assert qq.grad[0, 2, J["LeftArm"]].abs().sum() > 0
 
@@ -366,7 +365,7 @@ def test_gradient_routing(train_chars):
     plain = L.shape_terms(out, batch, train_chars, route=False, **kw)
     for k in routed:
         assert torch.allclose(routed[k], plain[k], rtol=1e-5, atol=1e-7), k
-        assert float(routed[k]) > 0, k
+        assert float(routed[k].detach()) > 0, k
     limb_params = {limb: list(model.shape_module.limbs[limb].parameters()) for limb in LIMBS}
     gate = list(model.gate.parameters())
     for limb in LIMBS:
@@ -406,7 +405,7 @@ def test_stage2_objective_matches_autograd_definition(motions, train_chars):
     shape_sum = sum(plain[f"R_{limb}"] for limb in LIMBS) + plain["attract"]
     expect.append(grads(plain["ret"] + 0.5 * shape_sum, gate))
     expect = torch.cat(expect)
-    assert float(plain["attract"]) > 0 and expect.abs().sum() > 0
+    assert float(plain["attract"].detach()) > 0 and expect.abs().sum() > 0
     assert torch.allclose(total, expect, rtol=1e-4, atol=1e-7)
 
 
@@ -426,12 +425,12 @@ def test_overfit_fixed_batch(motions, train_chars):
         for _ in range(25):
             terms = tr.stage1_losses(batch) if stage == 1 else tr.stage2_losses(batch)
             loss = terms["total"] - (cfg.weights.adv * terms["adv"])  # the adversary is fixed here
-            first = float(loss) if first is None else first
+            first = float(loss.detach()) if first is None else first
             opt.zero_grad()
             loss.backward()
             opt.step()
         last = tr.stage1_losses(batch) if stage == 1 else tr.stage2_losses(batch)
-        last = float(last["total"] - cfg.weights.adv * last["adv"])
+        last = float((last["total"] - cfg.weights.adv * last["adv"]).detach())
         assert last < 0.8 * first, (stage, first, last)
 
 
@@ -528,3 +527,13 @@ def test_stage2_from_stage1_file(tmp_path, motions, train_chars):
     path = Trainer(cfg, tmp_path / "b", motions, train_chars, progress=False).run(
         (2,), init=tmp_path / "a" / "stage1.pt")
     assert path.is_file()
+
+
+def test_cli_reports_missing_data(tmp_path, capsys):
+    from r2et_blender.training import cli
+
+    code = cli.main(["--preset", "cpu", "--out", str(tmp_path / "run"), "--cache", str(tmp_path / "nocache"),
+                     "--quiet"])
+    assert code == 2
+    assert "train.npz not found" in capsys.readouterr().err
+    assert cli.main(["--preset", "nope", "--out", str(tmp_path / "run")]) == 2

@@ -7,7 +7,7 @@ Two presets:
   batch 16, ×0.1 at epoch 30. An epoch is one pass over the training windows.
 - ``cpu``: the CPU-sized networks (``R2ETConfig`` preset ``cpu``) and a schedule sized so that
   BOTH stages train in at most 90 minutes on the project's 2-core machine (see
-  :data:`CPU_STEP_SECONDS` for the measured step times the sizing rests on). An epoch there is a
+  :data:`STEP_SECONDS` for the measured step times the sizing rests on). An epoch there is a
   fixed number of sampled batches (``steps_per_epoch``).
 
 Any field can be overridden from the command line with ``--set section.field=value``
@@ -16,7 +16,7 @@ Any field can be overridden from the command line with ``--set section.field=val
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -24,7 +24,7 @@ from ..core.errors import R2ETError
 from ..core.model import R2ETConfig, preset_config
 
 __all__ = ["StageConfig", "LossWeights", "TrainConfig", "PRESETS", "train_preset", "CPU_STEP_SECONDS",
-           "LIMBS"]
+           "LIMBS", "TIME_BUDGET_MINUTES", "STEP_SECONDS", "estimate_seconds"]
 
 LIMBS: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
 """The four limbs of the shape-aware module, in the order of the dead zones."""
@@ -247,10 +247,20 @@ def _dataclass_from(cls, value: Any, what: str):
     return cls(**{k: _scalar(f"{what}.{k}", v, getattr(base, k)) for k, v in value.items()})
 
 
-CPU_STEP_SECONDS: dict[int, float] = {1: 0.45, 2: 0.40}
-"""Measured seconds per training step of the ``cpu`` preset on the project's 2-core machine
-(2 torch threads, full data, 10 training characters); used for the time estimate printed at
-the start and for sizing the preset."""
+STEP_SECONDS: dict[str, dict[int, dict[int, tuple[float, int]]]] = {
+    "cpu": {2: {1: (0.30, 16), 2: (0.40, 16)}, 1: {1: (0.42, 16), 2: (0.60, 16)}},
+    "paper": {2: {1: (1.18, 32), 2: (0.46, 16)}, 1: {1: (1.65, 32), 2: (0.65, 16)}},
+}
+"""Measured seconds per training step (and the batch size measured) on the project's 2-core
+machine, full data, 10 training characters: ``{network preset: {torch threads: {stage:
+(seconds, batch)}}}`` (``paper`` with 1 thread: extrapolated). Two threads are fastest on an
+otherwise idle machine; when another process keeps a core busy, two OpenMP threads slow down
+about 4× (1.2 s/step in stage 1 of ``cpu``) while one thread stays near its idle speed, so use
+``--threads 1`` on a loaded machine. Used for the estimate printed at the start."""
+CPU_STEP_SECONDS = {t: {st: v[0] for st, v in d.items()} for t, d in STEP_SECONDS["cpu"].items()}
+
+TIME_BUDGET_MINUTES = 90.0
+"""The ``cpu`` preset must train both stages within this on the project's machine."""
 
 
 def _paper() -> TrainConfig:
@@ -261,12 +271,23 @@ def _cpu() -> TrainConfig:
     return TrainConfig(
         preset="cpu",
         model=preset_config("cpu").to_dict(),
-        stage1=StageConfig(epochs=12, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=8),
-        stage2=StageConfig(epochs=10, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=6),
+        # 4800 + 3600 steps: ≈ 48 min with 2 threads on the idle machine, ≈ 70 min with 1 thread
+        # (see STEP_SECONDS): a ≥ 20 min margin on the 90-minute budget either way.
+        stage1=StageConfig(epochs=16, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=11),
+        stage2=StageConfig(epochs=12, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=8),
     )
 
 
 PRESETS = {"paper": _paper, "cpu": _cpu}
+
+
+def estimate_seconds(config: TrainConfig, stage: int, num_windows: int, threads: int | None = None) -> float:
+    """Nominal training time of one stage on the project's machine, from :data:`STEP_SECONDS`
+    of the network preset closest to the config's (by name; scaled linearly with the batch)."""
+    table = STEP_SECONDS.get(config.model.get("name", "cpu"), STEP_SECONDS["cpu"])
+    sec, batch = table.get(int(threads or config.threads), table[2])[stage]
+    s = config.stage(stage)
+    return sec * s.batch_size / batch * s.epochs * config.steps_per_epoch(stage, num_windows)
 
 
 def train_preset(name: str) -> TrainConfig:

@@ -216,8 +216,10 @@ def discriminator_loss(disc, real: torch.Tensor, fake: torch.Tensor) -> tuple[to
 
 
 def gate_regularizer(w: torch.Tensor) -> torch.Tensor:
-    """L_reg = Σ w² / (2 · batch) over the gate outputs (B, T, 22)."""
-    return (w ** 2).sum() / (2.0 * w.shape[0])
+    """L_reg = Σ w² / (2 · batch) over the gate outputs (B, T, 22), where the batch counts frames:
+    the reference's networks run per frame, so its batch is a batch of frames. (Counting
+    sequences instead makes the term 60× stronger and closes the gate within a few steps.)"""
+    return (w ** 2).sum() / (2.0 * w.shape[0] * w.shape[1])
 
 
 def _groups(chars: np.ndarray):

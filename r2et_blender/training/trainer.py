@@ -28,7 +28,6 @@ from __future__ import annotations
 import csv
 import datetime
 import json
-import math
 import os
 import subprocess
 import time
@@ -41,7 +40,7 @@ import torch
 from ..core.errors import R2ETError
 from ..core.model import R2ET, Discriminator, Normalization
 from . import losses as L
-from .config import LIMBS, TrainConfig, CPU_STEP_SECONDS
+from .config import LIMBS, TIME_BUDGET_MINUTES, TrainConfig, estimate_seconds
 from .data import BatchSampler, MotionData, TrainCharacter
 
 __all__ = ["Trainer", "compute_normalization", "CHECKPOINT_FORMAT", "LOG_COLUMNS", "DATA_LICENCE"]
@@ -282,16 +281,16 @@ class Trainer:
 
     def _print_estimate(self, stages) -> None:
         cfg = self.config
-        parts, total = [], 0.0
+        nw = self.motions.num_windows
+        parts = []
         for st in stages:
             s = cfg.stage(st)
-            steps = s.epochs * cfg.steps_per_epoch(st, self.motions.num_windows)
-            sec = CPU_STEP_SECONDS[st] * s.batch_size / 16.0 * steps
-            total += sec
-            parts.append(f"stage {st}: {s.epochs} epochs × {cfg.steps_per_epoch(st, self.motions.num_windows)} steps"
-                         f" (batch {s.batch_size}) ≈ {sec / 60:.0f} min")
-        note = "" if cfg.preset == "cpu" else " (scaled from the cpu preset's step times; other sizes differ)"
-        self.log(f"estimated training time on 2 CPU cores: {total / 60:.0f} min — " + "; ".join(parts) + note)
+            parts.append(f"stage {st}: {s.epochs} epochs × {cfg.steps_per_epoch(st, nw)} steps (batch {s.batch_size})")
+        est = {t: sum(estimate_seconds(cfg, st, nw, t) for st in stages) / 60 for t in (2, 1)}
+        note = "" if cfg.model.get("name") in ("cpu", "paper") else " (other network sizes differ)"
+        self.log("; ".join(parts))
+        self.log(f"estimated time on the 2-core machine: {est[2]:.0f} min with 2 threads (idle machine), "
+                 f"{est[1]:.0f} min with 1 thread; running with {cfg.threads}{note}")
 
     # ------------------------------------------------------------------ one stage
     def _setup_stage(self, stage: int):
@@ -376,10 +375,7 @@ class Trainer:
                     if i % 5 == 0 or i == steps - 1:
                         bar.set_postfix(loss=f"{row['total']:.4g}", s_step=f"{dt:.2f}")
                 if epoch == start_epoch and i == 9 and steps * s.epochs > 20:
-                    recent = [r["step_seconds"] for r in rows[2:]]
-                    left = (s.epochs - epoch) * steps - (i + 1)
-                    msg = f"stage {stage}: {np.mean(recent):.2f} s/step measured → about {left * np.mean(recent) / 60:.0f} min left in this stage"
-                    (bar.write if bar is not None else self.log)(msg)
+                    self._report_speed(stage, rows, epoch, steps, bar)
             if bar is not None:
                 bar.close()
             sched.step()
@@ -405,6 +401,25 @@ class Trainer:
             self._write_checkpoint(self._state(stage, 0, opt, sched, opt_d, sched_d))
             if stage == 1:
                 self._write_checkpoint(self._state(stage, 0, opt, sched, opt_d, sched_d), self.out / "stage1.pt")
+
+    def _report_speed(self, stage, rows, epoch, steps, bar) -> None:
+        cfg = self.config
+        per_step = float(np.median([r["step_seconds"] for r in rows[2:]]))
+        s = cfg.stage(stage)
+        left = ((s.epochs - epoch) * steps - len(rows)) * per_step
+        later = 0.0
+        if stage == 1 and 2 not in self.stages_done:
+            # stage 2 at its nominal time, scaled by how much slower than nominal stage 1 runs
+            nominal = estimate_seconds(cfg, 1, self.motions.num_windows) / max(1, s.epochs * steps)
+            later = estimate_seconds(cfg, 2, self.motions.num_windows) * per_step / max(1e-9, nominal)
+        msg = f"stage {stage}: {per_step:.2f} s/step measured → about {left / 60:.0f} min left in this stage"
+        total = (self.elapsed + left + later) / 60
+        if stage == 1:
+            msg += f", about {total:.0f} min for both stages"
+        if total > TIME_BUDGET_MINUTES and cfg.preset == "cpu":
+            msg += (f" — over the {TIME_BUDGET_MINUTES:.0f}-minute budget: the machine looks loaded"
+                    + ("; consider restarting with --threads 1" if cfg.threads > 1 else ""))
+        (bar.write if bar is not None else self.log)(msg)
 
     # ------------------------------------------------------------------ steps
     def _forward(self, batch):
