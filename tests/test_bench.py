@@ -97,3 +97,33 @@ def test_cli_writes_results_tables_and_plots(bench_inputs, tmp_path, bandai_clip
     assert "| copy |" in md and "Pen. %" in md
     for png in ("penetration_by_limb.png", "left_hand_height.png", "contact_sheet.png"):
         assert (out / png).stat().st_size > 1000
+
+
+def test_optim_baseline_improves_on_copy(bench_inputs):
+    """The per-clip optimisation lowers the semantic error and does not add penetration."""
+    import torch
+
+    from r2et_blender.bench import runner
+    from r2et_blender.core.demo_motion import demo_motion
+    from r2et_blender.training.optim import OptimRetarget
+
+    torch.set_num_threads(1)
+    characters, _, _ = bench_inputs
+    demo = runner.BenchMotion("demo", "", demo_motion(characters[0].character.offsets))
+    res = runner.evaluate([demo], characters, ["copy", "optim"], pairs=[("slim", "bulky")], max_windows=1,
+                          frame_step=10, progress=False, extra_methods={"optim": OptimRetarget(iterations=25)})
+    copy, optim = res["methods"]["copy"]["all"], res["methods"]["optim"]["all"]
+    assert optim["semantic_x1000"] < copy["semantic_x1000"]
+    assert optim["penetration_pct"] <= copy["penetration_pct"] + 0.05
+    assert optim["mse"] > 0  # it did move away from Copy
+
+
+def test_method_registry_without_weights_offers_copy_and_optim():
+    from r2et_blender.core import methods
+
+    names = methods.available_methods()
+    assert {"copy", "copy_raw_root", "optim"} <= set(names)
+    chosen, note = methods.resolve_method("auto")
+    assert (chosen == "r2et") == ("r2et" in names)
+    if chosen == "copy":
+        assert "Copy" in note

@@ -29,7 +29,8 @@ def render_trace_sheet(results: dict, characters, motions, out: Path, max_frames
     window = next(w for m in motions for w in windows_of(m.motion) if w.name == first["window"])
     A = by[a_name]
     perf = Copy().retarget(window, A.character)
-    perf_motion = Motion(window.name, perf.rotations, perf.root_positions, window.fps, A.character.offsets)
+    perf_motion = Motion(window.name, perf.rotations, perf.root_positions, window.fps, A.character.offsets,
+                         source=A.character)
     frames = first["contact_frames"] or list(range(0, perf_motion.num_frames, 30))
     pick = [frames[int(i)] for i in np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round()]
     bpy.ops.wm.read_homefile(use_empty=True)

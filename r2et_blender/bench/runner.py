@@ -156,7 +156,7 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
             if a_name not in performances:
                 perf = copy.retarget(win, A.character)
                 perf_motion = Motion(name=win.name, rotations=perf.rotations, root_positions=perf.root_positions,
-                                     fps=win.fps, offsets=A.character.offsets)
+                                     fps=win.fps, offsets=A.character.offsets, source=A.character)
                 posed_a, pos_a = metrics.pose_mesh(A.geo, perf_motion.rotations, perf_motion.root_positions,
                                                    A.character.offsets)
                 mesh_a = metrics.mesh_measures(A.geo, posed_a, frames)

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import bpy
 
 from ..core import methods as methods_mod
-from ..core.errors import RigError
+from ..core.errors import R2ETError, RigError
 from ..core.mapping import BoneMapping, validate_mapping
 from . import key_writer, scene_reader
 
@@ -69,6 +69,11 @@ def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float
     if target_mapping is not None:
         validate_mapping(target_mapping, scene_reader.bone_list(target_obj))
     motion, source_rig = scene_reader.read_motion(source_obj, fps=fps, extras=copy_extras, mapping=source_mapping)
+    if scene_reader.skinned_meshes(source_obj) and source_rig.reference == "rest":
+        try:  # the performer's body, when it has one (R²ET reads its shape)
+            motion.source = scene_reader.read_character(source_obj, rig=source_rig)
+        except R2ETError:
+            motion.source = None
     character = scene_reader.read_character(target_obj, meshes=meshes, mapping=target_mapping)
     result = method_obj.retarget(motion, character)
     if not copy_extras:

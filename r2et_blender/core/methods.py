@@ -77,6 +77,49 @@ def available_methods() -> list[str]:
     return list(_REGISTRY)
 
 
+def _register_torch_methods() -> None:
+    """R²ET (with the bundled weights, if any) and the ``optim`` baseline, where torch is
+    installed. Nothing is imported until a method is used."""
+    import importlib.util
+    from pathlib import Path
+
+    if importlib.util.find_spec("torch") is None:
+        return
+    here = Path(__file__).resolve().parent.parent
+    weights = next((p for p in (here / "models" / BUNDLED_WEIGHTS, here.parent / "models" / BUNDLED_WEIGHTS)
+                    if p.is_file()), None)
+
+    def optim():
+        from ..training.optim import OptimRetarget
+
+        return OptimRetarget()
+
+    _REGISTRY["optim"] = optim
+    if weights is None:
+        return
+
+    def variant(name: str, label: str, description: str, **kwargs):
+        def factory():
+            from .model import R2ETMethod, load_bundled
+
+            model, meta = load_bundled(weights)
+            m = R2ETMethod(model, meta=meta, **kwargs)
+            m.name, m.label, m.description = name, label, description
+            return m
+        return factory
+
+    _REGISTRY["r2et"] = variant("r2et", "R²ET", "residual retargeting network: skeleton + shape modules, learned gate")
+    _REGISTRY["r2et_wo_gw"] = variant("r2et_wo_gw", "R²ET w/o shape & gate",
+                                      "skeleton-aware module only (the paper's w/oGW)", strength=0.0)
+    _REGISTRY["r2et_wo_w"] = variant("r2et_wo_w", "R²ET w/o gate",
+                                     "shape module at full weight, no gate (the paper's w/oW)",
+                                     joint_modes="fixed", joint_weights=1.0)
+
+
+BUNDLED_WEIGHTS = "r2et_cpu.pt"
+"""File name of the shipped weights in ``models/`` (next to the package or inside the extension)."""
+_register_torch_methods()
+
 PREFERRED = ("r2et", "copy")
 """What ``auto`` picks: R²ET once its weights are installed (it registers itself), else Copy."""
 

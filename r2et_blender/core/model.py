@@ -756,6 +756,8 @@ class R2ETMethod:
         phi_b = character_shape(character)
         if not character.has_mesh:
             phi_a = np.zeros((NUM_JOINTS, 3))
+        elif motion.source is not None and motion.source.has_mesh:
+            phi_a = character_shape(motion.source)
         elif self.source_shape is not None:
             phi_a = np.asarray(self.source_shape, dtype=np.float64).reshape(NUM_JOINTS, 3)
         else:
@@ -809,6 +811,18 @@ class R2ETMethod:
 
 
 _LOADED: dict[tuple[str, float], tuple[R2ET, dict]] = {}
+
+
+def load_bundled(path) -> tuple[R2ET, dict]:
+    """(model, meta) from a weights file, loaded once per file version (shared by the variants)."""
+    from .model_io import load_model
+
+    key = (os.path.abspath(os.fspath(path)), os.path.getmtime(path))
+    if key not in _LOADED:
+        model, _config, meta = load_model(path)
+        _LOADED.clear()
+        _LOADED[key] = (model, meta)
+    return _LOADED[key]
 
 
 def register_r2et(path, **method_kwargs) -> None:

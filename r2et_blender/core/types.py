@@ -100,6 +100,8 @@ class Motion:
     T-pose relative (both frames aligned like the nearest mapped ancestor)."""
     frame_start: float = 1.0
     """Scene frame of the first sample in the source file."""
+    source: "Character | None" = None
+    """The character performing the motion, when known (its body: φ_A for R²ET, contacts)."""
 
     def __post_init__(self) -> None:
         self.rotations = np.asarray(self.rotations, dtype=np.float64)
