@@ -26,7 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="output file (.blend/.fbx/.glb/.bvh); for several sources a folder or a "
                          "path containing {source}")
     rt.add_argument("--format", choices=FORMATS, default="blend", help="output format when OUT is a folder")
-    rt.add_argument("--method", "-m", default="copy", help="retargeting method (see `methods`)")
+    rt.add_argument("--method", "-m", default="auto",
+                    help="retargeting method (see `methods`; default auto: R²ET once its weights exist, else Copy)")
     rt.add_argument("--fps", type=float, default=None, help="sampling rate (default: the source's frame rate)")
     rt.add_argument("--no-extras", action="store_true", help="do not copy bones outside the 22 (fingers, ...)")
     rt.add_argument("--source-mapping", type=Path, metavar="JSON",
@@ -118,7 +119,9 @@ def run_retarget(args: argparse.Namespace) -> int:
 
     err = sys.stderr  # ours only: Blender's importers' chatter goes to stdout
     try:
-        get_method(args.method)
+        from .core.methods import resolve_method
+
+        resolve_method(args.method)
     except Exception as exc:
         print(f"error: {_one_line(exc)}", file=err)
         return 2

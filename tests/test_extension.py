@@ -88,7 +88,8 @@ def _check_retarget(s, *, method: str, previous: str):
     assert source.animation_data.action == s["source_action"]
     assert _action_signature(s["source_action"]) == s["source_keys"]
     report = bpy.context.scene.r2et.last_report
-    assert report.startswith(method + ":") and action.name in report and previous in report, report
+    resolved = ("r2et", "copy") if method == "auto" else (method,)  # auto: R²ET once weights exist
+    assert report.split(":")[0] in resolved and action.name in report and previous in report, report
     # The whole clip was written.
     frames = action.frame_range
     assert frames[1] - frames[0] > 100

@@ -32,6 +32,8 @@ class RetargetReport:
 
     def summary(self) -> str:
         kept = f"; previous action '{self.previous_action}' kept" if self.previous_action else ""
+        if self.info.get("note"):
+            kept += f"; {self.info['note']}"
         return (f"{self.method}: {self.frames} frames of '{self.source}' onto '{self.target}' as action "
                 f"'{self.action}' ({self.keys} keys, {self.seconds:.2f} s{kept})")
 
@@ -46,7 +48,7 @@ def action_name_for(source_obj, target_obj) -> str:
     return f"{src.split(' → ')[0]} → {target_obj.name}"
 
 
-def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float | None = None,
+def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float | None = None,
                      copy_extras: bool = True, action_name: str | None = None,
                      meshes: list | None = None,
                      source_mapping: BoneMapping | None = None,
@@ -58,7 +60,8 @@ def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float
     unless the whole run succeeds.
     """
     t0 = time.perf_counter()
-    method_obj = methods_mod.get_method(method)
+    chosen, note = methods_mod.resolve_method(method)  # "auto": R²ET once weights exist, else Copy
+    method_obj = methods_mod.get_method(chosen)
     scene_reader._check_armature(source_obj, "source")
     scene_reader._check_armature(target_obj, "target")
     _check_editable(target_obj, "target")
@@ -89,5 +92,5 @@ def retarget_objects(source_obj, target_obj, method: str = "copy", *, fps: float
         previous_action=written.previous_action.name if written.previous_action else None,
         frames=written.frames, fps=result.fps, source_preset=source_rig.preset,
         target_preset=character.rig.preset, keys=written.keys, seconds=time.perf_counter() - t0,
-        info=dict(result.info),
+        info={"note": note, **{k: v for k, v in result.info.items() if k == "root_scale"}},
     )

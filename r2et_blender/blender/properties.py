@@ -11,7 +11,7 @@ def _is_armature(_self, obj) -> bool:
 
 
 def _method_items(_self, _context):
-    items = []
+    items = [("auto", "Auto", "R²ET when its weights are installed, else Copy")]
     for name in available_methods():
         m = get_method(name)
         items.append((name, m.label, m.description))

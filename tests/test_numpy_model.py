@@ -1,0 +1,418 @@
+"""The torch-free R²ET backend (r2et_blender.core.numpy_model) against the torch model."""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+torch.set_num_threads(1)
+
+from r2et_blender.core import methods  # noqa: E402
+from r2et_blender.core import model_io  # noqa: E402
+from r2et_blender.core import skeleton as S  # noqa: E402
+from r2et_blender.core.body import shape_descriptor  # noqa: E402
+from r2et_blender.core.errors import R2ETError  # noqa: E402
+from r2et_blender.core.model import R2ET, Normalization, R2ETMethod, preset_config  # noqa: E402
+from r2et_blender.core.model_io import export_numpy  # noqa: E402
+from r2et_blender.core.numpy_model import (  # noqa: E402
+    NPZ_FORMAT_VERSION, NumpyR2ET, NumpyR2ETMethod, erf, register_numpy_methods, sinusoidal_encoding,
+)
+from r2et_blender.core.types import Character, Motion  # noqa: E402
+
+J = S.NUM_JOINTS
+TOL = 1e-5
+REPO = Path(__file__).resolve().parent.parent
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def tpose_offsets(scale: float = 1.0, arm: float = 1.0) -> np.ndarray:
+    o = np.zeros((J, 3))
+    o[0] = (0, 0.95, 0)
+    o[1:6] = [(0, 0.10, 0), (0, 0.12, 0), (0, 0.12, 0), (0, 0.14, 0), (0, 0.10, 0)]
+    ix = S.JOINT_INDEX
+    for side, sx in (("Left", 1.0), ("Right", -1.0)):
+        o[ix[side + "UpLeg"]] = (sx * 0.09, -0.05, 0)
+        o[ix[side + "Leg"]] = (0, -0.42, 0)
+        o[ix[side + "Foot"]] = (0, -0.40, 0)
+        o[ix[side + "ToeBase"]] = (0, -0.06, 0.12)
+        o[ix[side + "Shoulder"]] = (sx * 0.05, 0.10, 0)
+        o[ix[side + "Arm"]] = (sx * 0.12 * arm, 0, 0)
+        o[ix[side + "ForeArm"]] = (sx * 0.27 * arm, 0, 0)
+        o[ix[side + "Hand"]] = (sx * 0.25 * arm, 0, 0)
+    return o * scale
+
+
+def unit(q: np.ndarray) -> np.ndarray:
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def near_identity(rng, shape, spread=0.3) -> np.ndarray:
+    q = rng.normal(size=shape + (4,)) * spread
+    q[..., 0] += 1.0
+    return unit(q)
+
+
+def any_rotation(rng, shape) -> np.ndarray:
+    """Uniform random unit quaternions: about half of them have w < 0."""
+    return unit(rng.normal(size=shape + (4,)))
+
+
+def real_normalization(seed: int = 0) -> Normalization:
+    """Statistics like those of real data: rotations around per-joint means, varied skeletons,
+    shapes in [0, 0.5]; a few joints never vary in some components (std → 1)."""
+    rng = np.random.default_rng(seed)
+    rot = near_identity(rng, (500, J), 0.3)
+    rot[:, 0, 1:] = 0.0  # a component that never varies
+    rot[:, 0, 0] = 1.0
+    offs = tpose_offsets()[None] * rng.uniform(0.8, 1.25, size=(40, 1, 1))
+    offs += rng.normal(scale=0.01, size=offs.shape)
+    shapes = rng.uniform(0.0, 0.5, size=(40, J, 3))
+    return Normalization.from_data(rot, offs, shapes)
+
+
+def random_model(preset: str = "cpu", seed: int = 0, scale: float = 0.05) -> R2ET:
+    """A model whose every parameter is moved off its initialisation (the shape module is no
+    longer the identity), in eval mode."""
+    torch.manual_seed(seed)
+    model = R2ET(preset_config(preset), real_normalization(seed))
+    g = torch.Generator().manual_seed(seed + 100)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * scale)
+    return model.eval()
+
+
+def inputs(rng, b: int, t: int):
+    n_any = (t + 1) // 2
+    q = np.concatenate([any_rotation(rng, (b, n_any, J)), near_identity(rng, (b, t - n_any, J))], axis=1)
+    ga = tpose_offsets()[None] * rng.uniform(0.8, 1.25, size=(b, 1, 1)) + rng.normal(scale=0.01, size=(b, J, 3))
+    gb = tpose_offsets()[None] * rng.uniform(0.7, 1.3, size=(b, 1, 1)) + rng.normal(scale=0.01, size=(b, J, 3))
+    pa = rng.uniform(0, 0.5, size=(b, J, 3))
+    pb = rng.uniform(0, 0.5, size=(b, J, 3))
+    return tuple(x.astype(np.float32) for x in (q, ga, gb, pa, pb))
+
+
+def torch_forward(model: R2ET, args, dtype=torch.float32):
+    with torch.no_grad():
+        return model(*(torch.as_tensor(x, dtype=dtype) for x in args))
+
+
+def max_diff(out_t, out_n, keys=("q_sem", "q_shape", "w", "dq_s", "dq_g")) -> dict[str, float]:
+    return {k: float(np.abs(getattr(out_t, k).double().numpy() - out_n[k]).max()) for k in keys}
+
+
+@pytest.fixture(scope="module")
+def cpu_model(tmp_path_factory):
+    model = random_model("cpu", seed=3)
+    path = export_numpy(tmp_path_factory.mktemp("npz") / "r2et_cpu.npz", model)
+    return model, path
+
+
+def synthetic_motion(t: int = 30, seed: int = 0, source: Character | None = None) -> Motion:
+    rng = np.random.default_rng(seed)
+    offsets = tpose_offsets(1.0)
+    root = offsets[0] + np.stack([np.zeros(t), 0.02 * np.sin(np.arange(t) / 5), 0.03 * np.arange(t)], axis=1)
+    rot = np.concatenate([near_identity(rng, (t - 5, J)), any_rotation(rng, (5, J))])
+    return Motion(name="synthetic", rotations=rot, root_positions=root, fps=30.0, offsets=offsets,
+                  extra_rotations={"LeftHandIndex1": near_identity(rng, (t,), 0.2)}, source=source)
+
+
+def synthetic_character(with_mesh: bool = True, seed: int = 0, scale: float = 1.2, arm: float = 0.9) -> Character:
+    offsets = tpose_offsets(scale, arm=arm)
+    if not with_mesh:
+        return Character(name="bare", offsets=offsets, present=np.ones(J, bool))
+    rng = np.random.default_rng(seed)
+    pos = np.zeros((J, 3))
+    for j in range(J):
+        p = S.PARENTS[j]
+        pos[j] = offsets[j] + (pos[p] if p >= 0 else 0)
+    joint = np.repeat(np.arange(J), 30)
+    verts = (pos[joint] + rng.normal(scale=0.05, size=(len(joint), 3))).astype(np.float32)
+    weights = np.zeros((len(joint), J), np.float32)
+    weights[np.arange(len(joint)), joint] = 1.0
+    faces = np.arange(len(joint) - len(joint) % 3, dtype=np.int32).reshape(-1, 3)
+    return Character(name="blob", offsets=offsets, present=np.ones(J, bool), vertices=verts, faces=faces,
+                     weights=weights)
+
+
+# ----------------------------------------------------------------------------- numerics
+
+
+def test_erf_and_positional_encoding():
+    x = np.concatenate([np.linspace(-7, 7, 4001), [0.0, -0.0, 1.0, -1.0, 6.0, -6.0, 30.0, -30.0]])
+    ref = np.array([math.erf(v) for v in x])
+    assert np.abs(erf(x) - ref).max() < 1e-15
+    from r2et_blender.core.model import sinusoidal_encoding as torch_pe
+
+    assert np.array_equal(sinusoidal_encoding(J, 256), torch_pe(J, 256).numpy())
+    assert NPZ_FORMAT_VERSION == model_io.NPZ_FORMAT_VERSION
+
+
+# ----------------------------------------------------------------------------- forward pass
+
+
+def test_forward_matches_torch_cpu_preset(cpu_model):
+    model, path = cpu_model
+    net = NumpyR2ET.load(path)
+    assert net.dtype == np.float64 and net.strength == model.config.strength
+    rng = np.random.default_rng(0)
+    for b, t in ((1, 1), (3, 12)):
+        args = inputs(rng, b, t)
+        assert (args[0][..., 0] < 0).any()  # negative-w inputs are covered
+        out_t = torch_forward(model, args)
+        out_n = net.forward(*args, strength=1.0)
+        assert set(out_n) >= {"q_copy", "q_sem", "q_shape", "w"}
+        diffs = max_diff(out_t, out_n, ("q_sem", "q_shape", "w", "dq_s", "dq_g", "q"))
+        assert max(diffs.values()) < TOL, diffs
+        assert np.array_equal(out_n["q_copy"], args[0])
+        # Against the same torch model in float64, the two agree to rounding: every quirk is
+        # reproduced, the 1e-5 margin above is only torch's float32 arithmetic.
+        exact = max_diff(torch_forward(copy.deepcopy(model).double(), args, torch.float64), out_n)
+        assert max(exact.values()) < 1e-10, exact
+    # The shape module really moves the limbs, and the gate is not constant.
+    limbs = list(S.SHAPE_JOINTS)
+    assert np.abs(out_n["q_shape"][:, :, limbs] - out_n["q_sem"][:, :, limbs]).max() > 1e-2
+    assert out_n["w"].std() > 1e-3
+    # The float32 backend is close too.
+    out_32 = net.astype(np.float32).forward(*args)
+    assert out_32["q_sem"].dtype == np.float32
+    assert max(max_diff(out_t, out_32).values()) < 1e-4
+
+
+def test_sign_of_input_does_not_matter_and_frames_are_independent(cpu_model):
+    net = NumpyR2ET.load(cpu_model[1])
+    rng = np.random.default_rng(1)
+    q, ga, gb, pa, pb = inputs(rng, 2, 6)
+    a = net.forward(q, ga, gb, pa, pb)
+    flipped = net.forward(-q, ga, gb, pa, pb)
+    # Δq_s and the gate see the canonicalised input; q_sem = q_A ⊗ Δq_s flips with q_A.
+    assert np.allclose(flipped["dq_s"], a["dq_s"], atol=1e-12)
+    assert np.allclose(flipped["q_sem"], -a["q_sem"], atol=1e-12)
+    assert np.allclose(flipped["w"], a["w"], atol=1e-12)
+    one = net.forward(q[:1, 2:3], ga[:1], gb[:1], pa[:1], pb[:1])
+    assert np.allclose(one["q_shape"][0, 0], a["q_shape"][0, 2], atol=1e-12)
+    with pytest.raises(ValueError, match="q_A"):
+        net.forward(q[0], ga, gb, pa, pb)
+    with pytest.raises(ValueError, match="gamma_B"):
+        net.forward(q, ga, gb[:1], pa, pb)
+
+
+def test_untrained_shape_module_is_identity(tmp_path):
+    torch.manual_seed(0)
+    model = R2ET(preset_config("cpu"), real_normalization(1)).eval()
+    net = NumpyR2ET.load(export_numpy(tmp_path / "m.npz", model))
+    args = inputs(np.random.default_rng(2), 1, 4)
+    out = net.forward(*args)
+    assert np.abs(out["q_shape"] - out["q_sem"]).max() < 1e-6
+    assert max(max_diff(torch_forward(model, args), out).values()) < TOL
+
+
+def test_forward_matches_torch_paper_preset(tmp_path):
+    model = random_model("paper", seed=5, scale=0.03)
+    net = NumpyR2ET.load(export_numpy(tmp_path / "paper.npz", model))
+    args = inputs(np.random.default_rng(3), 2, 4)
+    diffs = max_diff(torch_forward(model, args), net.forward(*args))
+    assert max(diffs.values()) < TOL, diffs
+
+
+# ----------------------------------------------------------------------------- the method
+
+
+def test_method_matches_torch_method(cpu_model):
+    model, path = cpu_model
+    net = NumpyR2ET.load(path)
+    target, bare = synthetic_character(), synthetic_character(with_mesh=False)
+    source = synthetic_character(seed=4, scale=1.0, arm=1.0)
+    cases = [
+        (synthetic_motion(30), target, {}),                                 # φ_A = the data mean
+        (synthetic_motion(30, seed=1, source=source), target, {"strength": 0.5}),  # φ_A from the source
+        (synthetic_motion(12, seed=2), bare, {}),                           # no mesh: φ = 0
+        (synthetic_motion(12, seed=3), target, {"joint_modes": "fixed", "joint_weights": 1.0}),
+        (synthetic_motion(12, seed=4), target, {"source_shape": np.full((J, 3), 0.2),
+                                                "joint_weights": {"LeftArm": 0.5}}),
+    ]
+    for motion, character, kwargs in cases:
+        ref = R2ETMethod(model, chunk_frames=8, **kwargs).retarget(motion, character)
+        res = NumpyR2ETMethod(net, chunk_frames=7, **kwargs).retarget(motion, character)
+        assert (res.method, res.fps) == (ref.method, ref.fps)
+        assert np.abs(res.rotations - ref.rotations).max() < TOL
+        assert np.allclose(np.linalg.norm(res.rotations, axis=-1), 1.0, atol=1e-12)
+        assert np.array_equal(res.root_positions, ref.root_positions)
+        assert set(res.extra_rotations) == set(ref.extra_rotations) == {"LeftHandIndex1"}
+        for key in ("q_sem", "q_shape", "w"):
+            assert res.info[key].shape == ref.info[key].shape
+            assert np.abs(res.info[key] - ref.info[key]).max() < TOL, key
+        for key in ("q_copy", "phi_A", "phi_B"):
+            assert np.allclose(res.info[key], ref.info[key], atol=1e-12), key
+        for key in ("root_scale", "strength", "joint_weights", "joint_modes"):
+            assert res.info[key] is ref.info[key] or res.info[key] == ref.info[key], key
+    assert np.allclose(res.info["phi_B"], shape_descriptor(target.vertices, target.weights))
+    empty = Motion(name="empty", rotations=np.zeros((0, J, 4)), root_positions=np.zeros((0, 3)), fps=30.0,
+                   offsets=tpose_offsets())
+    assert NumpyR2ETMethod(net).retarget(empty, target).rotations.shape == (0, J, 4)
+
+
+def test_register_numpy_methods(cpu_model):
+    model, path = cpu_model
+    motion, target = synthetic_motion(10), synthetic_character()
+    saved = dict(methods._REGISTRY)
+    try:
+        register_numpy_methods(path)
+        got = {name: methods.get_method(name) for name in ("r2et", "r2et_wo_gw", "r2et_wo_w")}
+        assert all(isinstance(m, NumpyR2ETMethod) for m in got.values())
+        assert got["r2et"].model is got["r2et_wo_w"].model  # loaded once
+        assert got["r2et_wo_gw"].label == "R²ET w/o shape & gate"
+        assert methods.resolve_method("auto")[0] == "r2et"
+        wo_gw = got["r2et_wo_gw"].retarget(motion, target)
+        assert wo_gw.method == "r2et_wo_gw"
+        assert np.allclose(wo_gw.rotations, wo_gw.info["q_sem"], atol=1e-12)
+        wo_w = got["r2et_wo_w"].retarget(motion, target)
+        assert np.allclose(wo_w.rotations, wo_w.info["q_shape"], atol=1e-12)
+        ref = R2ETMethod(model).retarget(motion, target)
+        assert np.abs(got["r2et"].retarget(motion, target).rotations - ref.rotations).max() < TOL
+    finally:
+        methods._REGISTRY.clear()
+        methods._REGISTRY.update(saved)
+
+
+# ----------------------------------------------------------------------------- bad files
+
+
+def _rewrite(src: Path, dst: Path, drop=(), **replace) -> Path:
+    with np.load(src, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if k not in drop}
+    arrays.update(replace)
+    with open(dst, "wb") as fh:
+        np.savez(fh, **arrays)
+    return dst
+
+
+def test_bad_files_raise_one_line_errors(cpu_model, tmp_path):
+    _, good = cpu_model
+    cfg = json.loads(str(np.load(good)["__config__"]))
+    name = "skeleton_module.decoder.2.weight"
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"not a zip at all" * 10)
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    not_ours = tmp_path / "other.npz"
+    np.savez(not_ours, a=np.zeros(3))
+    pickled = _rewrite(good, tmp_path / "pickled.npz", __config__=np.array([cfg], dtype=object))
+    cases = {
+        tmp_path / "missing.npz": "not found",
+        garbage: "not a readable",
+        truncated: "not a readable",
+        not_ours: "not an R²ET numpy weights file",
+        pickled: "not a readable",
+        _rewrite(good, tmp_path / "v2.npz", __format_version__=np.array(2)): "format version 2",
+        _rewrite(good, tmp_path / "json.npz", __config__=np.array("{oops")): "unreadable config",
+        _rewrite(good, tmp_path / "field.npz", __config__=np.array(json.dumps(
+            {k: v for k, v in cfg.items() if k != "q_heads"}))): "q_heads is missing",
+        _rewrite(good, tmp_path / "type.npz", __config__=np.array(json.dumps(
+            {**cfg, "q_width": "wide"}))): "q_width",
+        _rewrite(good, tmp_path / "paper.npz", __config__=np.array(json.dumps(
+            preset_config("paper").to_dict()))): "do not match its config",
+        _rewrite(good, tmp_path / "drop.npz", drop=(name,)): f"missing: {name}",
+        _rewrite(good, tmp_path / "extra.npz", **{"gate.net.99.weight": np.zeros(3, np.float32)}): "unexpected",
+        _rewrite(good, tmp_path / "shape.npz", **{name: np.zeros((4, 3), np.float32)}): "wrong shape",
+        _rewrite(good, tmp_path / "nonorm.npz", drop=("normalization.q_std",)): "normalization.q_std",
+        _rewrite(good, tmp_path / "std.npz", **{"normalization.q_std": np.zeros((J, 4), np.float32)}): "positive",
+        _rewrite(good, tmp_path / "nan.npz", **{name: np.full((4, 128), np.nan, np.float32)}): "non-finite",
+    }
+    for path, message in cases.items():
+        with pytest.raises(R2ETError) as err:
+            NumpyR2ET.load(path)
+        text = str(err.value)
+        assert message in text and "\n" not in text, (path.name, text)
+
+
+# ----------------------------------------------------------------------------- no torch
+
+
+def test_numpy_backend_never_imports_torch(cpu_model, tmp_path):
+    """In a fresh interpreter where any import of torch fails (and is recorded), the backend
+    loads, runs a forward pass and a registered method's retarget."""
+    script = textwrap.dedent(f"""
+        import importlib.abc, importlib.machinery, sys, traceback
+        attempts = []
+
+        class Blocked(importlib.abc.Loader):
+            def create_module(self, spec):
+                attempts.append("".join(traceback.format_stack(limit=12)))
+                raise ImportError("torch is blocked in this test")
+
+            def exec_module(self, module):  # pragma: no cover
+                raise ImportError("torch is blocked in this test")
+
+        class Guard(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if name == "torch" or name.startswith("torch."):
+                    return importlib.machinery.ModuleSpec(name, Blocked())
+                return None
+
+        sys.meta_path.insert(0, Guard())
+        sys.path.insert(0, {str(REPO)!r})
+        sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})
+        import numpy as np
+        import r2et_blender.core.numpy_model as nm
+        assert "torch" not in sys.modules
+        net = nm.NumpyR2ET.load({str(cpu_model[1])!r})
+        q = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (1, 3, 22, 1))
+        out = net.forward(q, np.ones((1, 22, 3)), np.ones((1, 22, 3)), np.zeros((1, 22, 3)), np.zeros((1, 22, 3)))
+        from r2et_blender.core import methods
+        nm.register_numpy_methods({str(cpu_model[1])!r})
+        from test_numpy_model_helpers import motion_and_character
+        motion, character = motion_and_character()
+        res = methods.get_method("r2et").retarget(motion, character)
+        assert res.rotations.shape == (motion.num_frames, 22, 4)
+        if attempts or "torch" in sys.modules:
+            print("TORCH IMPORTED:\\n" + "\\n".join(attempts))
+            sys.exit(1)
+        print("ok", out["w"].shape)
+    """)
+    helpers = tmp_path / "helpers"
+    helpers.mkdir()
+    # A torch-free copy of this file's synthetic data helpers (this test module imports torch).
+    (helpers / "test_numpy_model_helpers.py").write_text(textwrap.dedent("""
+        import numpy as np
+        from r2et_blender.core import skeleton as S
+        from r2et_blender.core.types import Character, Motion
+
+        def motion_and_character():
+            J = S.NUM_JOINTS
+            rng = np.random.default_rng(0)
+            offsets = np.array([[0, 0.95, 0]] + [[0.05 * (j % 3 - 1), -0.1 if j in range(6, 14) else 0.1, 0]
+                                                 for j in range(1, J)])
+            q = rng.normal(size=(9, J, 4))
+            q /= np.linalg.norm(q, axis=-1, keepdims=True)
+            motion = Motion(name="m", rotations=q, root_positions=np.tile(offsets[0], (9, 1)), fps=30.0,
+                            offsets=offsets)
+            verts = rng.normal(size=(J * 10, 3)).astype(np.float32)
+            weights = np.repeat(np.eye(J, dtype=np.float32), 10, axis=0)
+            faces = np.arange(J * 10 - (J * 10) % 3, dtype=np.int32).reshape(-1, 3)
+            return motion, Character(name="c", offsets=offsets * 1.1, present=np.ones(J, bool),
+                                     vertices=verts, faces=faces, weights=weights)
+    """))
+    script = script.replace(repr(str(Path(__file__).resolve().parent)), repr(str(helpers)))
+    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
+
+    def run(code: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+
+    proc = run(script)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.strip().startswith("ok")
+    # Control: the guard does catch an import of torch (here through the torch backend).
+    control = run(script.replace("import r2et_blender.core.numpy_model as nm",
+                                 "import r2et_blender.core.model_io"))
+    assert control.returncode != 0 and "blocked" in control.stderr, control.stdout + control.stderr
