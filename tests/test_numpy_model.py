@@ -225,6 +225,34 @@ def test_forward_matches_torch_paper_preset(tmp_path):
     assert max(diffs.values()) < TOL, diffs
 
 
+def _bundled(name: str) -> Path | None:
+    return next((p for p in (REPO / "r2et_blender" / "models" / name, REPO / "models" / name) if p.is_file()), None)
+
+
+def test_bundled_model_agrees(tmp_path):
+    """The shipped weights: the numpy backend matches the torch one within 1e-5, and a shipped
+    .npz holds exactly the .pt's weights (not a stale export)."""
+    pt = _bundled(methods.BUNDLED_WEIGHTS)
+    if pt is None:
+        pytest.skip(f"no bundled {methods.BUNDLED_WEIGHTS}")
+    model, _config, _meta = model_io.load_model(pt)
+    shipped = _bundled(Path(methods.BUNDLED_WEIGHTS).with_suffix(".npz").name)
+    exported = export_numpy(tmp_path / "bundled.npz", model)
+    if shipped is not None:
+        with np.load(shipped, allow_pickle=False) as a, np.load(exported, allow_pickle=False) as b:
+            assert sorted(a.files) == sorted(b.files)
+            stale = [k for k in a.files if not np.array_equal(a[k], b[k])]
+        assert not stale, f"{shipped.name} differs from {pt.name} in {stale[:3]}: re-export it"
+    net = NumpyR2ET.load(shipped or exported)
+    args = inputs(np.random.default_rng(7), 2, 20)
+    diffs = max_diff(torch_forward(model, args), net.forward(*args))
+    assert max(diffs.values()) < TOL, diffs
+    motion, target = synthetic_motion(40, seed=5), synthetic_character()
+    ref = R2ETMethod(model).retarget(motion, target)
+    res = NumpyR2ETMethod(net).retarget(motion, target)
+    assert np.abs(res.rotations - ref.rotations).max() < TOL
+
+
 # ----------------------------------------------------------------------------- the method
 
 

@@ -77,26 +77,51 @@ def available_methods() -> list[str]:
     return list(_REGISTRY)
 
 
-def _register_torch_methods() -> None:
-    """R²ET (with the bundled weights, if any) and the ``optim`` baseline, where torch is
-    installed. Nothing is imported until a method is used."""
-    import importlib.util
+BUNDLED_WEIGHTS = "r2et_cpu.pt"
+"""File name of the shipped weights in ``models/`` (next to the package or inside the extension)."""
+BUNDLED_NUMPY_WEIGHTS = "r2et_cpu.npz"
+"""The same weights for the torch-free backend (:func:`.model_io.export_numpy`), next to the .pt."""
+BACKENDS = ("auto", "torch", "numpy")
+"""R²ET backends: ``auto`` = torch when it is installed and its weights ship, else numpy."""
+R2ET_VARIANTS = ("r2et", "r2et_wo_gw", "r2et_wo_w")
+
+
+def _bundled(name: str):
     from pathlib import Path
 
-    if importlib.util.find_spec("torch") is None:
-        return
     here = Path(__file__).resolve().parent.parent
-    weights = next((p for p in (here / "models" / BUNDLED_WEIGHTS, here.parent / "models" / BUNDLED_WEIGHTS)
-                    if p.is_file()), None)
+    return next((p for p in (here / "models" / name, here.parent / "models" / name) if p.is_file()), None)
 
-    def optim():
-        from ..training.optim import OptimRetarget
 
-        return OptimRetarget()
+def _register_torch_methods(backend: str = "auto") -> str | None:
+    """R²ET (with the bundled weights, if any) on ``backend`` (see :data:`BACKENDS`), and the
+    ``optim`` baseline where torch is installed. Nothing heavy is imported until a method is
+    used. Returns the backend R²ET got ("torch" or "numpy"), None when no weights fit."""
+    import importlib.util
 
-    _REGISTRY["optim"] = optim
+    if backend not in BACKENDS:
+        raise R2ETError(f"Unknown R²ET backend '{backend}'; use {', '.join(BACKENDS)}")
+    has_torch = importlib.util.find_spec("torch") is not None
+    if backend == "torch" and not has_torch:
+        raise R2ETError("The torch backend needs PyTorch, which is not installed; choose numpy or auto")
+    for name in (*R2ET_VARIANTS, "optim"):
+        _REGISTRY.pop(name, None)
+    if has_torch:
+        def optim():
+            from ..training.optim import OptimRetarget
+
+            return OptimRetarget()
+
+        _REGISTRY["optim"] = optim
+    weights = _bundled(BUNDLED_WEIGHTS) if has_torch and backend != "numpy" else None
     if weights is None:
-        return
+        npz = _bundled(BUNDLED_NUMPY_WEIGHTS) if backend != "torch" else None
+        if npz is None:
+            return None
+        from .numpy_model import register_numpy_methods
+
+        register_numpy_methods(npz)
+        return "numpy"
 
     def variant(name: str, label: str, description: str, **kwargs):
         def factory():
@@ -114,10 +139,16 @@ def _register_torch_methods() -> None:
     _REGISTRY["r2et_wo_w"] = variant("r2et_wo_w", "R²ET w/o gate",
                                      "shape module at full weight, no gate (the paper's w/oW)",
                                      joint_modes="fixed", joint_weights=1.0)
+    return "torch"
 
 
-BUNDLED_WEIGHTS = "r2et_cpu.pt"
-"""File name of the shipped weights in ``models/`` (next to the package or inside the extension)."""
+def set_backend(backend: str) -> str | None:
+    """Re-register R²ET on ``backend`` (the add-on preference: auto / torch / numpy). Returns
+    the backend in use (None: no weights for it). Raises R2ETError (one line) for torch
+    without PyTorch."""
+    return _register_torch_methods(backend)
+
+
 _register_torch_methods()
 
 PREFERRED = ("r2et", "copy")

@@ -117,9 +117,25 @@ def erf(x) -> np.ndarray:
     return out
 
 
+_GELU_BLOCK = 1 << 14
+"""Elements per block of :func:`gelu` (blocks that stay in the CPU cache are ~4× faster than
+whole-array passes over millions of elements)."""
+
+
 def gelu(x: np.ndarray) -> np.ndarray:
-    """Exact GELU ``x·Φ(x) = x/2·(1 + erf(x/√2))`` (torch's default ``nn.GELU()``), in x's dtype."""
-    return (0.5 * x * (1.0 + erf(x * (1.0 / math.sqrt(2.0))))).astype(x.dtype, copy=False)
+    """Exact GELU ``x·Φ(x) = x/2·(1 + erf(x/√2))`` (torch's default ``nn.GELU()``), in x's dtype;
+    erf in float64."""
+    x = np.ascontiguousarray(x)
+    out = np.empty_like(x)
+    src, dst = x.reshape(-1), out.reshape(-1)
+    for i in range(0, src.size, _GELU_BLOCK):
+        xb = src[i:i + _GELU_BLOCK].astype(np.float64)
+        e = erf(xb * (1.0 / math.sqrt(2.0)))
+        e += 1.0
+        e *= xb
+        e *= 0.5
+        dst[i:i + _GELU_BLOCK] = e
+    return out
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:

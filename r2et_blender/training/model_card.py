@@ -1,0 +1,92 @@
+"""Write the model card (``models/README.md``) from a weights file and a benchmark run.
+
+``python -m r2et_blender.training.model_card --weights models/r2et_cpu.pt --bench out/bench_val/results.json``
+
+Every figure in the card is read from those two files.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROWS = [
+    ("copy", "Copy"), ("copy_raw_root", "Copy†"), ("optim", "optim (per clip)"),
+    ("r2et_wo_gw", "R²ET w/oGW"), ("r2et_wo_w", "R²ET w/oW"), ("r2et", "R²ET (full)"),
+]
+
+
+def _f(v, pattern):
+    return "–" if v is None else pattern.format(v)
+
+
+def bench_table(results: dict, group: str = "all") -> str:
+    lines = ["| Method | Pen. % | Contact cm | Kept % | Sem. ×1000 | MSE | Local MSE | Jitter ×Copy | FPS |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for key, label in ROWS:
+        row = results["methods"].get(key, {}).get(group)
+        if row is None:
+            continue
+        lines.append(f"| {label} | {_f(row['penetration_pct'], '{:.2f}')} | {_f(row['contact_cm'], '{:.2f}')} | "
+                     f"{_f(row['contact_kept_pct'], '{:.0f}')} | {_f(row['semantic_x1000'], '{:.3f}')} | "
+                     f"{_f(row['mse'], '{:.3f}')} | {_f(row['local_mse'], '{:.3f}')} | "
+                     f"{_f(row['jitter_vs_copy'], '{:.2f}')} | {_f(row['fps'], '{:,.0f}')} |")
+    return "\n".join(lines)
+
+
+def card(meta: dict, config: dict, results: dict | None, weights: Path) -> str:
+    td = meta.get("training_data", {})
+    minutes = meta.get("training_seconds", 0) / 60
+    stage = meta.get("stage_seconds", {})
+    out = [
+        f"# {meta.get('name', 'R²ET')} — model card", "",
+        f"`{weights.name}` (PyTorch, {weights.stat().st_size / 1e6:.1f} MB) and `{weights.with_suffix('.npz').name}` "
+        "(the same weights as numpy arrays, for Blender without torch).", "",
+        "## Licence", "",
+        "**Non-commercial use only.** These weights were trained on the Bandai Namco Research Motion Dataset "
+        "(© 2022 Bandai Namco Research Inc., CC BY-NC 4.0) and inherit its non-commercial restriction "
+        "(attribution: Bandai Namco Research Inc.). The bundled characters used for training are CC0-1.0.", "",
+        "## Training", "",
+        f"- Data: {td.get('clips', '?')} clips, {td.get('frames', '?'):,} frames at 30 fps, "
+        f"{td.get('windows', '?'):,} windows of 60 frames (`dataset-2`), played on the training characters "
+        f"{', '.join(td.get('characters', []))}.",
+        f"- Preset `{meta.get('train_config', {}).get('preset', '?')}`; model widths in the config below; "
+        f"{meta.get('steps', '?')} steps in stages {', '.join(map(str, meta.get('stages', [])))}.",
+        f"- Training time: {minutes:.1f} min on this project's 2-core CPU machine "
+        f"(stage 1 {stage.get('1', stage.get(1, 0)) / 60:.1f} min, stage 2 {stage.get('2', stage.get(2, 0)) / 60:.1f} min, "
+        f"{meta.get('torch_threads', '?')} torch threads, torch {meta.get('torch', '?')}).",
+        f"- Commit: `{meta.get('git_commit', '?')}`, {meta.get('date', '')}.",
+        "- Reproduce: `python -m r2et_blender dataset`, then "
+        f"`python -m r2et_blender train --preset {meta.get('train_config', {}).get('preset', 'cpu')} --out runs/r2et_cpu` "
+        "(seeded; `--resume` continues an interrupted run).", "",
+    ]
+    if results is not None:
+        out += ["## Validation benchmark", "",
+                f"Unseen characters × unseen motions: {results['windows']} windows of 120 frames from `dataset-1-subset`, "
+                f"{len(results['pairs'])} ordered pairs of the validation cast ({results.get('pairs_per_window')} per window), "
+                f"mesh measures every {results['frame_step']} frames (`python -m r2et_blender bench --split val`).", "",
+                bench_table(results), ""]
+    out += ["## Config", "", "```json", json.dumps(config, indent=1), "```", ""]
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", type=Path, required=True)
+    ap.add_argument("--bench", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    from ..core.model_io import load_model
+
+    model, config, meta = load_model(args.weights)
+    results = json.loads(args.bench.read_text()) if args.bench else None
+    text = card(meta, config.to_dict() if hasattr(config, "to_dict") else dict(config), results, args.weights)
+    out = args.out or args.weights.parent / "README.md"
+    out.write_text(text)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
