@@ -36,7 +36,7 @@ class OptimRetarget:
     label = "Optimisation"
     description = "per-clip gradient descent from Copy on semantic, repulsive and attractive objectives"
 
-    def __init__(self, iterations: int = 120, lr: float = 0.03, semantic: float = 100.0, repulsive: float = 1.0,
+    def __init__(self, iterations: int = 80, lr: float = 0.03, semantic: float = 100.0, repulsive: float = 1.0,
                  attractive: float = 1.0, smooth: float = 10.0, vertices_per_limb: int = 128, seed: int = 0):
         self.iterations, self.lr = iterations, lr
         self.w_sem, self.w_rep, self.w_att, self.w_smooth = semantic, repulsive, attractive, smooth
