@@ -537,3 +537,19 @@ def test_cli_reports_missing_data(tmp_path, capsys):
     assert code == 2
     assert "train.npz not found" in capsys.readouterr().err
     assert cli.main(["--preset", "nope", "--out", str(tmp_path / "run")]) == 2
+
+
+def test_skeleton_jitter_scales_groups_and_keeps_same_pairs():
+    import numpy as np
+    import torch
+
+    from r2et_blender.training.data import BatchSampler
+
+    g = torch.rand(6, 22, 3) + 0.1
+    same = np.array([True, False, True, False, True, False])
+    ga, gb = BatchSampler._jitter(np.random.default_rng(0), g, g.clone(), same, 0.1)
+    assert torch.equal(ga[same], gb[same]) and not torch.equal(ga[~same], gb[~same])
+    assert torch.equal(ga[:, 0], g[:, 0])  # the hips' place is kept
+    ratio = (ga / g)[..., 0]
+    assert torch.allclose(ratio[:, 6:14], ratio[:, 6:7].expand(-1, 8))  # one factor per group
+    assert not torch.allclose(ratio[:, 6], ratio[:, 14])

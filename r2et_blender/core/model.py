@@ -31,6 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .root_motion import facing_relative, with_facing
 from .blend import BLEND_MODES, blend_coefficients, blend_factors, blend_numpy, reblend  # noqa: F401
 from .torch_ops import qmul, qnormalize
 
@@ -768,7 +769,10 @@ class R2ETMethod:
 
         g_a, g_b = tensor(motion.offsets), tensor(character.offsets)
         p_a, p_b = tensor(phi_a), tensor(phi_b)
-        q_all = torch.as_tensor(motion.rotations.astype(np.float32), device=dev)
+        # The networks were trained on root rotations relative to the facing frame: remove the
+        # facing's yaw here and put it back on the outputs (Δq compose on the right).
+        q_in, yaw = facing_relative(motion.rotations, motion.root_positions, motion.offsets)
+        q_all = torch.as_tensor(q_in.astype(np.float32), device=dev)
         parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
         was_training = model.training
         model.eval()
@@ -784,8 +788,8 @@ class R2ETMethod:
         empty = {"q_sem": (0, NUM_JOINTS, 4), "q_shape": (0, NUM_JOINTS, 4), "w": (0, NUM_JOINTS)}
         res = {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in parts.items()}
         # The networks run in float32: renormalise in float64 so the output is unit to 1e-12.
-        q_sem = res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12)
-        q_shape = res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12)
+        q_sem = with_facing(res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12), yaw)
+        q_shape = with_facing(res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12), yaw)
         rotations = blend_numpy(q_sem, q_shape, res["w"], self.strength, self.joint_weights, self.joint_modes)
         scale = character.height / motion.height
         info = {

@@ -35,6 +35,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import skeleton
+from .root_motion import facing_relative, with_facing
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
 from .types import Character, Motion, RetargetResult
@@ -595,7 +596,10 @@ class NumpyR2ETMethod:
             return np.asarray(x, dtype=np.float32)[None]
 
         g_a, g_b, p_a, p_b = single(motion.offsets), single(character.offsets), single(phi_a), single(phi_b)
-        q_all = motion.rotations.astype(np.float32)
+        # The networks were trained on root rotations relative to the facing frame: remove the
+        # facing's yaw here and put it back on the outputs (Δq compose on the right).
+        q_in, yaw = facing_relative(motion.rotations, motion.root_positions, motion.offsets)
+        q_all = q_in.astype(np.float32)
         parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
         step = max(1, self.chunk_frames)
         for start in range(0, n, step):
@@ -604,8 +608,8 @@ class NumpyR2ETMethod:
                 parts[key].append(np.asarray(out[key][0], dtype=np.float64))
         empty = {"q_sem": (0, NUM_JOINTS, 4), "q_shape": (0, NUM_JOINTS, 4), "w": (0, NUM_JOINTS)}
         res = {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in parts.items()}
-        q_sem = res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12)
-        q_shape = res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12)
+        q_sem = with_facing(res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12), yaw)
+        q_shape = with_facing(res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12), yaw)
         rotations = blend_numpy(q_sem, q_shape, res["w"], self.strength, self.joint_weights, self.joint_modes)
         scale = character.height / motion.height
         info = {

@@ -95,3 +95,23 @@ def from_facing(motion: FacingMotion) -> tuple[np.ndarray, np.ndarray]:
     world_step = Q.rotate(q, motion.velocity[:, :3])
     pos = motion.start_position + np.concatenate([np.zeros((1, 3)), np.cumsum(world_step[:-1], axis=0)])
     return rot, pos[:t]
+
+
+def facing_relative(rotations: np.ndarray, root_positions: np.ndarray, offsets: np.ndarray,
+                    sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """The network's input form of a motion: the root rotation relative to the facing frame (as
+    in the training data). Returns (rotations with facing-relative root, (T, 4) facing yaw
+    quaternions); :func:`with_facing` puts the yaw back on a result."""
+    positions = kinematics.forward_kinematics(rotations, offsets, root_position=root_positions)[1]
+    yaw = yaw_quaternion(facing_yaw(positions, sigma))
+    out = np.array(rotations, dtype=np.float64, copy=True)
+    out[:, 0] = Q.multiply(Q.inverse(yaw), out[:, 0])
+    return out, yaw
+
+
+def with_facing(rotations: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`facing_relative` on (T, 22, 4) rotations (residuals compose on the
+    right, so the yaw simply goes back on the left of the root)."""
+    out = np.array(rotations, dtype=np.float64, copy=True)
+    out[:, 0] = Q.multiply(yaw, out[:, 0])
+    return out

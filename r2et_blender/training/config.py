@@ -95,6 +95,11 @@ class TrainConfig:
     seed: int = 0
     vertex_samples: int = 96
     """Vertices sampled per limb (and per hand) per character per step."""
+    skeleton_jitter: float = 0.0
+    """Stage 1 only: scale the spine, arm and leg offsets of A and B by random factors
+    exp(N(0, σ)) per sample (A = B pairs keep one skeleton), so that the skeleton-aware module sees
+    more skeletons than the few training characters and generalises to unseen ones. 0 = off (the
+    reference); stage 2 never jitters (the meshes belong to the real skeletons)."""
     threads: int = 2
 
     def __post_init__(self) -> None:
@@ -275,6 +280,9 @@ def _cpu() -> TrainConfig:
         # (see STEP_SECONDS): a ≥ 20 min margin on the 90-minute budget either way.
         stage1=StageConfig(epochs=16, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=11),
         stage2=StageConfig(epochs=12, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=8),
+        # With 10 training characters the skeleton-aware module memorised them: on unseen ones its
+        # semantic error was worse than Copy's (4.67 vs 3.71 ×1000), on seen ones better (2.53 vs 3.28).
+        skeleton_jitter=0.1,
     )
 
 

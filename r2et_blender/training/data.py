@@ -180,6 +180,14 @@ class Batch:
         return int(self.q_A.shape[0])
 
 
+_JITTER_GROUPS = [np.array(g) for g in ((1, 2, 3, 4, 5), (6, 7, 8, 9, 10, 11, 12, 13), (14, 15, 16, 17, 18, 19, 20, 21))]
+"""Joint groups scaled together by the skeleton jitter: spine and head, legs, arms (both sides)."""
+
+
+def _heights(gamma: torch.Tensor) -> torch.Tensor:
+    return gamma[:, list(skeleton.HEIGHT_JOINTS)].norm(dim=-1).sum(-1)
+
+
 class BatchSampler:
     """Draws :class:`Batch` es from motions × characters with a caller-given numpy Generator."""
 
@@ -195,13 +203,28 @@ class BatchSampler:
         self._phi = torch.stack([c.phi for c in characters])
         self._height = torch.tensor([c.height for c in characters], dtype=torch.float32)
 
+    @staticmethod
+    def _jitter(rng, gamma_a, gamma_b, same, sigma):
+        b = gamma_a.shape[0]
+        fa = np.exp(rng.normal(0.0, sigma, size=(b, len(_JITTER_GROUPS))))
+        fb = np.where(same[:, None], fa, np.exp(rng.normal(0.0, sigma, size=(b, len(_JITTER_GROUPS)))))
+        out = []
+        for gamma, f in ((gamma_a, fa), (gamma_b, fb)):
+            scale = torch.ones(gamma.shape[:2], dtype=gamma.dtype)
+            for k, g in enumerate(_JITTER_GROUPS):
+                scale[:, g] = torch.as_tensor(f[:, k:k + 1], dtype=gamma.dtype)
+            out.append(gamma * scale[..., None])
+        return out[0], out[1]
+
     def epoch_order(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """``count`` window indices: concatenated random permutations of all windows."""
         n = self.motions.num_windows
         reps = -(-count // n)
         return np.concatenate([rng.permutation(n) for _ in range(reps)])[:count]
 
-    def batch(self, rng: np.random.Generator, window_index: np.ndarray) -> Batch:
+    def batch(self, rng: np.random.Generator, window_index: np.ndarray, skeleton_jitter: float = 0.0) -> Batch:
+        """A batch of the given windows; ``skeleton_jitter`` > 0 scales the spine, arm and leg
+        offsets of A and B by random factors exp(N(0, σ)) (stage 1 only: see TrainConfig)."""
         m = self.motions
         window_index = np.asarray(window_index, dtype=np.int64)
         b = len(window_index)
@@ -219,7 +242,11 @@ class BatchSampler:
         q = torch.as_tensor(m.rotations[frames])
         vel = torch.as_tensor(m.velocity[frames])
         h_perf = torch.as_tensor(m.performer_heights[m.clip_of_window[window_index]], dtype=torch.float32)
+        gamma_a, gamma_b = self._gamma[char_a], self._gamma[char_b]
         h_a, h_b = self._height[char_a], self._height[char_b]
+        if skeleton_jitter > 0:
+            gamma_a, gamma_b = self._jitter(rng, gamma_a, gamma_b, np.asarray(char_a == char_b), skeleton_jitter)
+            h_a, h_b = _heights(gamma_a), _heights(gamma_b)
 
         def scaled(h):
             s = (h / h_perf)[:, None]
@@ -231,7 +258,7 @@ class BatchSampler:
             names = list(LIMBS) + list(HAND_JOINTS)
             samples[c] = {name: ch.sample(rng, name, self.vertex_samples) for name in names}
         return Batch(q_A=q, vel_A=scaled(h_a), vel_B=scaled(h_b),
-                     gamma_A=self._gamma[char_a], gamma_B=self._gamma[char_b],
+                     gamma_A=gamma_a, gamma_B=gamma_b,
                      phi_A=self._phi[char_a], phi_B=self._phi[char_b], height_A=h_a, height_B=h_b,
                      same=torch.as_tensor(char_a == char_b), char_A=char_a, char_B=char_b,
                      window_index=window_index, samples=samples)

@@ -357,7 +357,8 @@ class Trainer:
                            dynamic_ncols=True, leave=True)
             for i in range(steps):
                 t0 = time.perf_counter()
-                batch = self.sampler.batch(rng, order[i * s.batch_size:(i + 1) * s.batch_size])
+                batch = self.sampler.batch(rng, order[i * s.batch_size:(i + 1) * s.batch_size],
+                                           skeleton_jitter=self.config.skeleton_jitter if stage == 1 else 0.0)
                 if stage == 1:
                     terms = self.step_stage1(batch, opt, opt_d)
                 else:
