@@ -505,3 +505,22 @@ def test_method_without_mesh_and_registration(tmp_path, body_module):
     finally:
         methods._REGISTRY.clear()
         methods._REGISTRY.update(saved)
+
+
+def test_method_is_equivariant_to_the_world_yaw(body_module):
+    """The networks see the root relative to the facing frame (as in training): turning the whole
+    motion about the vertical turns the result the same way and changes nothing else."""
+    from r2et_blender.core import quaternion as Q
+    from r2et_blender.core.root_motion import yaw_quaternion
+
+    model = perturb(make_model(), scale=0.02)
+    motion = synthetic_motion()
+    character = synthetic_character()
+    turn = yaw_quaternion(np.array(1.3))
+    turned = Motion(name="turned", rotations=motion.rotations.copy(), root_positions=motion.root_positions.copy(),
+                    fps=motion.fps, offsets=motion.offsets)
+    turned.rotations[:, 0] = Q.multiply(turn, motion.rotations[:, 0])
+    a = R2ETMethod(model).retarget(motion, character).rotations
+    b = R2ETMethod(model).retarget(turned, character).rotations
+    assert np.degrees(Q.angle_between(b[:, 1:], a[:, 1:])).max() < 1e-3
+    assert np.degrees(Q.angle_between(b[:, 0], Q.multiply(turn, a[:, 0]))).max() < 1e-3
