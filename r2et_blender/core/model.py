@@ -31,13 +31,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .root_motion import facing_relative, with_facing
 from .blend import BLEND_MODES, blend_coefficients, blend_factors, blend_numpy, reblend  # noqa: F401
 from .torch_ops import qmul, qnormalize
 
 from . import skeleton
 from .errors import R2ETError
-from .methods import scaled_root_trajectory
 from .types import Character, Motion, RetargetResult
 
 __all__ = [
@@ -697,16 +695,7 @@ class R2ET(nn.Module):
 # ============================================================================ retargeting method
 
 
-def character_shape(character: Character) -> np.ndarray:
-    """φ (22, 3) of a character: :func:`r2et_blender.core.body.shape_descriptor` of its T-pose
-    mesh, or zeros for a character without a mesh."""
-    if not character.has_mesh:
-        return np.zeros((NUM_JOINTS, 3))
-    try:
-        from .body import shape_descriptor
-    except ImportError as exc:  # pragma: no cover - body.py ships with the package
-        raise R2ETError(f"R²ET needs r2et_blender.core.body.shape_descriptor: {exc}") from None
-    return np.asarray(shape_descriptor(character.vertices, character.weights), dtype=np.float64)
+from .r2et_inference import character_shape  # noqa: E402,F401  (re-exported)
 
 
 class R2ETMethod:
@@ -751,67 +740,24 @@ class R2ETMethod:
         return next(self.model.parameters()).device
 
     def retarget(self, motion: Motion, character: Character) -> RetargetResult:
+        from . import r2et_inference
+
         model = self.model
         dev = self._device()
-        n = motion.num_frames
-        phi_b = character_shape(character)
-        if not character.has_mesh:
-            phi_a = np.zeros((NUM_JOINTS, 3))
-        elif motion.source is not None and motion.source.has_mesh:
-            phi_a = character_shape(motion.source)
-        elif self.source_shape is not None:
-            phi_a = np.asarray(self.source_shape, dtype=np.float64).reshape(NUM_JOINTS, 3)
-        else:
-            phi_a = model.normalization.phi_mean.detach().cpu().double().numpy()
 
-        def tensor(x):
-            return torch.as_tensor(np.asarray(x, dtype=np.float32), device=dev)[None]
+        def forward(q, g_a, g_b, p_a, p_b):
+            t = [torch.as_tensor(x, device=dev) for x in (q, g_a, g_b, p_a, p_b)]
+            out = model(*t)
+            return tuple(x.cpu().double().numpy() for x in (out.q_sem, out.q_shape, out.w))
 
-        g_a, g_b = tensor(motion.offsets), tensor(character.offsets)
-        p_a, p_b = tensor(phi_a), tensor(phi_b)
-        # The networks were trained on root rotations relative to the facing frame: remove the
-        # facing's yaw here and put it back on the outputs (Δq compose on the right).
-        q_in, yaw = facing_relative(motion.rotations, motion.root_positions, motion.offsets)
-        q_all = torch.as_tensor(q_in.astype(np.float32), device=dev)
-        parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
         was_training = model.training
         model.eval()
         try:
             with torch.no_grad():
-                for start in range(0, n, max(1, self.chunk_frames)):
-                    out = model(q_all[None, start:start + self.chunk_frames], g_a, g_b, p_a, p_b)
-                    parts["q_sem"].append(out.q_sem[0].cpu().double().numpy())
-                    parts["q_shape"].append(out.q_shape[0].cpu().double().numpy())
-                    parts["w"].append(out.w[0].cpu().double().numpy())
+                return r2et_inference.retarget(self, motion, character, forward,
+                                               model.normalization.phi_mean.detach().cpu().double().numpy())
         finally:
             model.train(was_training)
-        empty = {"q_sem": (0, NUM_JOINTS, 4), "q_shape": (0, NUM_JOINTS, 4), "w": (0, NUM_JOINTS)}
-        res = {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in parts.items()}
-        # The networks run in float32: renormalise in float64 so the output is unit to 1e-12.
-        q_sem = with_facing(res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12), yaw)
-        q_shape = with_facing(res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12), yaw)
-        rotations = blend_numpy(q_sem, q_shape, res["w"], self.strength, self.joint_weights, self.joint_modes)
-        scale = character.height / motion.height
-        info = {
-            "root_scale": scale,
-            "q_copy": motion.rotations.copy(),
-            "q_sem": q_sem,
-            "q_shape": q_shape,
-            "w": res["w"],
-            "strength": self.strength,
-            "joint_weights": self.joint_weights,
-            "joint_modes": self.joint_modes,
-            "phi_A": phi_a,
-            "phi_B": phi_b,
-        }
-        return RetargetResult(
-            method=self.name,
-            rotations=rotations,
-            root_positions=scaled_root_trajectory(motion, character, scale),
-            fps=motion.fps,
-            extra_rotations={k: v.copy() for k, v in motion.extra_rotations.items()},
-            info=info,
-        )
 
 
 _LOADED: dict[tuple[str, float], tuple[R2ET, dict]] = {}

@@ -35,7 +35,6 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import skeleton
-from .root_motion import facing_relative, with_facing
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
 from .types import Character, Motion, RetargetResult
@@ -538,14 +537,7 @@ def _validate(name: str, config: Mapping[str, Any], arrays: Mapping[str, np.ndar
 # ============================================================================ retargeting method
 
 
-def character_shape(character: Character) -> np.ndarray:
-    """φ (22, 3) of a character (:func:`r2et_blender.core.body.shape_descriptor` of its T-pose
-    mesh), zeros without a mesh; like :func:`r2et_blender.core.model.character_shape`."""
-    if not character.has_mesh:
-        return np.zeros((NUM_JOINTS, 3))
-    from .body import shape_descriptor
-
-    return np.asarray(shape_descriptor(character.vertices, character.weights), dtype=np.float64)
+from .r2et_inference import character_shape  # noqa: E402,F401  (re-exported)
 
 
 class NumpyR2ETMethod:
@@ -578,61 +570,13 @@ class NumpyR2ETMethod:
         return cls(NumpyR2ET.load(path, dtype=dtype), **kwargs)
 
     def retarget(self, motion: Motion, character: Character) -> RetargetResult:
-        from .methods import scaled_root_trajectory
+        from . import r2et_inference
 
-        model = self.model
-        n = motion.num_frames
-        phi_b = character_shape(character)
-        if not character.has_mesh:
-            phi_a = np.zeros((NUM_JOINTS, 3))
-        elif motion.source is not None and motion.source.has_mesh:
-            phi_a = character_shape(motion.source)
-        elif self.source_shape is not None:
-            phi_a = np.asarray(self.source_shape, dtype=np.float64).reshape(NUM_JOINTS, 3)
-        else:
-            phi_a = model.phi_mean.astype(np.float64)
+        def forward(q, g_a, g_b, p_a, p_b):
+            out = self.model.forward(q, g_a, g_b, p_a, p_b)
+            return out["q_sem"], out["q_shape"], out["w"]
 
-        def single(x):  # float32 rounding, like the torch method's inputs
-            return np.asarray(x, dtype=np.float32)[None]
-
-        g_a, g_b, p_a, p_b = single(motion.offsets), single(character.offsets), single(phi_a), single(phi_b)
-        # The networks were trained on root rotations relative to the facing frame: remove the
-        # facing's yaw here and put it back on the outputs (Δq compose on the right).
-        q_in, yaw = facing_relative(motion.rotations, motion.root_positions, motion.offsets)
-        q_all = q_in.astype(np.float32)
-        parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
-        step = max(1, self.chunk_frames)
-        for start in range(0, n, step):
-            out = model.forward(q_all[None, start:start + step], g_a, g_b, p_a, p_b)
-            for key in parts:
-                parts[key].append(np.asarray(out[key][0], dtype=np.float64))
-        empty = {"q_sem": (0, NUM_JOINTS, 4), "q_shape": (0, NUM_JOINTS, 4), "w": (0, NUM_JOINTS)}
-        res = {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in parts.items()}
-        q_sem = with_facing(res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12), yaw)
-        q_shape = with_facing(res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12), yaw)
-        rotations = blend_numpy(q_sem, q_shape, res["w"], self.strength, self.joint_weights, self.joint_modes)
-        scale = character.height / motion.height
-        info = {
-            "root_scale": scale,
-            "q_copy": motion.rotations.copy(),
-            "q_sem": q_sem,
-            "q_shape": q_shape,
-            "w": res["w"],
-            "strength": self.strength,
-            "joint_weights": self.joint_weights,
-            "joint_modes": self.joint_modes,
-            "phi_A": phi_a,
-            "phi_B": phi_b,
-            "backend": "numpy",
-        }
-        return RetargetResult(
-            method=self.name,
-            rotations=rotations,
-            root_positions=scaled_root_trajectory(motion, character, scale),
-            fps=motion.fps,
-            extra_rotations={k: v.copy() for k, v in motion.extra_rotations.items()},
-            info=info,
-        )
+        return r2et_inference.retarget(self, motion, character, forward, self.model.phi_mean, backend="numpy")
 
 
 # ============================================================================ registration

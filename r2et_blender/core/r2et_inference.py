@@ -1,0 +1,83 @@
+"""What both R²ET backends (torch: :mod:`.model`, numpy: :mod:`.numpy_model`) do around the
+networks: pick φ_A / φ_B, put the motion in the networks' input form (root relative to the
+facing frame), run the networks over frames in chunks, and turn their outputs into a
+:class:`RetargetResult` (facing yaw restored, blended, Copy's root trajectory, intermediates kept
+in ``info`` for re-blending). torch-free.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from . import skeleton
+from .blend import blend_numpy
+from .root_motion import facing_relative, with_facing
+from .types import Character, Motion, RetargetResult
+
+NUM_JOINTS = skeleton.NUM_JOINTS
+Forward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""(q (1,T,22,4), γ_A, γ_B, φ_A, φ_B as (1,22,3) float32) → (q_sem, q_shape, w) of that chunk."""
+
+
+def character_shape(character: Character) -> np.ndarray:
+    """φ (22, 3) of a character: :func:`.body.shape_descriptor` of its T-pose mesh, zeros
+    without a mesh."""
+    if not character.has_mesh:
+        return np.zeros((NUM_JOINTS, 3))
+    from .body import shape_descriptor
+
+    return np.asarray(shape_descriptor(character.vertices, character.weights), dtype=np.float64)
+
+
+def shapes(motion: Motion, character: Character, source_shape, phi_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(φ_A, φ_B): φ_A from the performer's body when the motion carries it, else
+    ``source_shape``, else the training data's mean; both zero for a target without a mesh."""
+    phi_b = character_shape(character)
+    if not character.has_mesh:
+        return np.zeros((NUM_JOINTS, 3)), phi_b
+    if motion.source is not None and motion.source.has_mesh:
+        return character_shape(motion.source), phi_b
+    if source_shape is not None:
+        return np.asarray(source_shape, dtype=np.float64).reshape(NUM_JOINTS, 3), phi_b
+    return np.asarray(phi_mean, dtype=np.float64), phi_b
+
+
+def retarget(method, motion: Motion, character: Character, forward: Forward, phi_mean: np.ndarray,
+             **info) -> RetargetResult:
+    """Run ``forward`` over the motion in chunks of ``method.chunk_frames`` and assemble the result
+    with ``method``'s blend settings (strength, joint_weights, joint_modes, source_shape, name)."""
+    from .methods import scaled_root_trajectory
+
+    phi_a, phi_b = shapes(motion, character, method.source_shape, phi_mean)
+
+    def single(x):  # float32 inputs, as the networks were trained
+        return np.asarray(x, dtype=np.float32)[None]
+
+    g_a, g_b, p_a, p_b = single(motion.offsets), single(character.offsets), single(phi_a), single(phi_b)
+    # The networks were trained on root rotations relative to the facing frame: remove the
+    # facing's yaw here and put it back on the outputs (Δq compose on the right).
+    q_in, yaw = facing_relative(motion.rotations, motion.root_positions, motion.offsets)
+    q_in = q_in.astype(np.float32)
+    parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
+    step = max(1, int(method.chunk_frames))
+    for start in range(0, motion.num_frames, step):
+        for key, value in zip(parts, forward(q_in[None, start:start + step], g_a, g_b, p_a, p_b)):
+            parts[key].append(np.asarray(value[0], dtype=np.float64))
+    empty = {"q_sem": (0, NUM_JOINTS, 4), "q_shape": (0, NUM_JOINTS, 4), "w": (0, NUM_JOINTS)}
+    res = {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in parts.items()}
+    # The networks run in float32: renormalise in float64 so the output is unit to 1e-12.
+    q_sem = with_facing(res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12), yaw)
+    q_shape = with_facing(res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12), yaw)
+    rotations = blend_numpy(q_sem, q_shape, res["w"], method.strength, method.joint_weights, method.joint_modes)
+    scale = character.height / motion.height
+    return RetargetResult(
+        method=method.name,
+        rotations=rotations,
+        root_positions=scaled_root_trajectory(motion, character, scale),
+        fps=motion.fps,
+        extra_rotations={k: v.copy() for k, v in motion.extra_rotations.items()},
+        info={"root_scale": scale, "q_copy": motion.rotations.copy(), "q_sem": q_sem, "q_shape": q_shape,
+              "w": res["w"], "strength": method.strength, "joint_weights": method.joint_weights,
+              "joint_modes": method.joint_modes, "phi_A": phi_a, "phi_B": phi_b, **info},
+    )
