@@ -1,4 +1,5 @@
-"""Scene settings of the add-on (``scene.r2et``): source, target, method, options, last report."""
+"""Settings of the add-on: the scene's (``scene.r2et``: source, target, method, options, last
+report) and each armature's editable bone mapping (``Object.r2et_mapping`` and its flags)."""
 from __future__ import annotations
 
 import bpy
@@ -30,13 +31,33 @@ class R2ETSceneSettings(bpy.types.PropertyGroup):
     last_report: bpy.props.StringProperty(name="Last Report", default="")
 
 
-CLASSES = [R2ETSceneSettings]
+class R2ETMappingEntry(bpy.types.PropertyGroup):
+    """One canonical joint of an armature's edited bone mapping (empty bone = not mapped)."""
+
+    joint: bpy.props.StringProperty(name="Joint", description="Canonical joint (one of the 22)")
+    bone: bpy.props.StringProperty(name="Bone", description="Bone of this armature mapped to the joint (empty: none)")
+
+
+CLASSES = [R2ETSceneSettings, R2ETMappingEntry]
+
+_OBJECT_PROPS = ("r2et_mapping", "r2et_mapping_index", "r2et_mapping_override", "r2et_mapping_preset")
 
 
 def attach() -> None:
     bpy.types.Scene.r2et = bpy.props.PointerProperty(type=R2ETSceneSettings)
+    bpy.types.Object.r2et_mapping = bpy.props.CollectionProperty(
+        type=R2ETMappingEntry, name="Bone Mapping", description="Edited joint -> bone mapping of this armature")
+    bpy.types.Object.r2et_mapping_index = bpy.props.IntProperty(name="Active Joint", default=0, min=0)
+    bpy.types.Object.r2et_mapping_override = bpy.props.BoolProperty(
+        name="Use Edited Mapping", default=False,
+        description="Retarget with the bone mapping edited in the list instead of the automatic detection")
+    bpy.types.Object.r2et_mapping_preset = bpy.props.StringProperty(
+        name="Preset", default="", description="Preset the edited mapping came from")
 
 
 def detach() -> None:
+    for name in _OBJECT_PROPS:
+        if hasattr(bpy.types.Object, name):
+            delattr(bpy.types.Object, name)
     if hasattr(bpy.types.Scene, "r2et"):
         del bpy.types.Scene.r2et

@@ -7,9 +7,21 @@ _cli_handle = None
 
 
 def _classes() -> list[type]:
-    from . import properties, operators, ui
+    from . import operators, preferences, properties, ui
 
-    return [*properties.CLASSES, *operators.CLASSES, *ui.CLASSES]
+    # Property groups before what points at them; a parent panel before its sub-panels.
+    return [*properties.CLASSES, *preferences.CLASSES, *operators.CLASSES, *ui.CLASSES]
+
+
+def _apply_preferences() -> None:
+    """Apply the saved add-on preferences (backend, model file) once Blender has loaded them."""
+    from . import preferences
+
+    try:
+        preferences.apply()
+    except Exception as exc:  # reported again by r2et.retarget; never break start-up
+        print(f"R²ET preferences: {exc}")
+    return None
 
 
 def register() -> None:
@@ -21,6 +33,8 @@ def register() -> None:
         bpy.utils.register_class(cls)
     properties.attach()
     _cli_handle = bpy.utils.register_cli_command("r2et", execute)
+    if not bpy.app.timers.is_registered(_apply_preferences):
+        bpy.app.timers.register(_apply_preferences, first_interval=0.0, persistent=False)
 
 
 def unregister() -> None:
@@ -30,6 +44,8 @@ def unregister() -> None:
     if _cli_handle is not None:
         bpy.utils.unregister_cli_command(_cli_handle)
         _cli_handle = None
+    if bpy.app.timers.is_registered(_apply_preferences):
+        bpy.app.timers.unregister(_apply_preferences)
     properties.detach()
     for cls in reversed(_classes()):
         bpy.utils.unregister_class(cls)

@@ -609,6 +609,13 @@ def detect_mapping(
     return chosen
 
 
+def detect_mapping_partial(bones: Bones) -> BoneMapping:
+    """The best mapping detection finds for ``bones``, not validated: possibly incomplete (for a
+    user to review and finish, e.g. in the add-on's mapping list). Never raises for a rig that
+    cannot be mapped; its result may be empty."""
+    return _detect(_as_rig(bones))
+
+
 def _detect(rig: _Rig) -> BoneMapping:
     """Best mapping without overrides: a complete valid one if any, else the most complete one."""
     ranked = []

@@ -1,10 +1,13 @@
-"""``r2et.retarget``: retarget the source armature's action onto the target armature."""
+"""``r2et.retarget``: retarget the source armature's action onto the target armature.
+
+An armature whose "Use Edited Mapping" is on (``Object.r2et_mapping_override``) is read with its
+edited bone mapping (the Bone Mapping panel) instead of the automatic detection."""
 from __future__ import annotations
 
 import bpy
 
 from ...core.errors import R2ETError
-from .. import pipeline
+from .. import mapping_edit, pipeline, preferences
 
 
 def _resolve(context, op) -> tuple:
@@ -68,8 +71,11 @@ class R2ET_OT_retarget(bpy.types.Operator):
         settings = context.scene.r2et
         try:
             source, target = _resolve(context, self)
+            preferences.apply(context)  # backend, model file, threads of the add-on preferences
             report = pipeline.retarget_objects(source, target, method=self.method or settings.method,
-                                               copy_extras=settings.copy_extras)
+                                               copy_extras=settings.copy_extras,
+                                               source_mapping=mapping_edit.override(source),
+                                               target_mapping=mapping_edit.override(target))
         except R2ETError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -29,3 +29,64 @@ class R2ET_PT_retarget(bpy.types.Panel):
             box = layout.box()
             for line in settings.last_report.split("; "):
                 box.label(text=line)
+
+
+class R2ET_UL_mapping(bpy.types.UIList):
+    """One row per canonical joint: the joint, and the armature's bone mapped to it."""
+
+    bl_idname = "R2ET_UL_mapping"
+
+    def draw_item(self, _context, layout, data, item, _icon, _active_data, _active_propname, _index=0, _flt_flag=0):
+        # ``data`` is the armature object holding the list.
+        row = layout.row(align=True)
+        split = row.split(factor=0.42, align=True)
+        split.label(text=item.joint, icon="BONE_DATA" if item.bone else "BLANK1")
+        if data.type == "ARMATURE" and data.data is not None:
+            split.prop_search(item, "bone", data.data, "bones", text="")
+        else:
+            split.prop(item, "bone", text="")
+
+    def filter_items(self, _context, data, propname):
+        items = getattr(data, propname)
+        flags = [self.bitflag_filter_item] * len(items)
+        if self.filter_name:
+            needle = self.filter_name.lower()
+            flags = [self.bitflag_filter_item if needle in (it.joint + " " + it.bone).lower() else 0
+                     for it in items]
+        return flags, []
+
+
+class R2ET_PT_mapping(bpy.types.Panel):
+    """The detected bone mapping of the source and target, editable, with JSON presets."""
+
+    bl_label = "Bone Mapping"
+    bl_idname = "R2ET_PT_mapping"
+    bl_parent_id = "R2ET_PT_retarget"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "R²ET"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        settings = context.scene.r2et
+        for role, obj in (("SOURCE", settings.source), ("TARGET", settings.target)):
+            box = layout.box()
+            title = "Source" if role == "SOURCE" else "Target"
+            if obj is None:
+                box.label(text=f"{title}: choose an armature above", icon="INFO")
+                continue
+            box.label(text=f"{title}: {obj.name}", icon="ARMATURE_DATA")
+            box.prop(obj, "r2et_mapping_override")
+            if len(obj.r2et_mapping):
+                box.template_list("R2ET_UL_mapping", role.lower(), obj, "r2et_mapping",
+                                  obj, "r2et_mapping_index", rows=6)
+            row = box.row(align=True)
+            op = row.operator("r2et.mapping_detect", icon="VIEWZOOM")
+            op.role = role
+            op = row.operator("r2et.mapping_load", text="Load", icon="FILE_FOLDER")
+            op.role = role
+            sub = row.row(align=True)
+            sub.enabled = len(obj.r2et_mapping) > 0
+            op = sub.operator("r2et.mapping_save", text="Save", icon="FILE_TICK")
+            op.role = role
