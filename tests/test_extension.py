@@ -242,7 +242,7 @@ def test_panel_draws_and_enables_the_button(user_scene):
         ob.select_set(False)
     view_layer.objects.active = None
     log = _draw_panel()
-    assert [e[1] for e in log if e[0] == "prop"] == ["source", "target", "method", "copy_extras"]
+    assert [e[1] for e in log if e[0] == "prop"] == ["source", "target", "method", "copy_extras", "show_readout"]
     assert ("operator", "r2et.retarget", False) in log  # nothing to retarget yet
     # The selection fallback enables the button too (source selected, target active).
     s["source"].select_set(True)

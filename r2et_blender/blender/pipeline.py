@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import bpy
 
 from ..core import methods as methods_mod
+from ..core import readout as readout_mod
 from ..core.errors import R2ETError, RigError
 from ..core.mapping import BoneMapping, validate_mapping
 from . import key_writer, scene_reader
@@ -30,10 +31,19 @@ class RetargetReport:
     seconds: float
     info: dict = field(default_factory=dict)
 
+    @property
+    def readout_line(self) -> str:
+        """The readout (Copy → result) as one short line; empty when none was asked for."""
+        if "readout" not in self.info:
+            return self.info.get("readout_error", "")
+        return readout_mod.format_readout(self.info["readout"])
+
     def summary(self) -> str:
         kept = f"; previous action '{self.previous_action}' kept" if self.previous_action else ""
         if self.info.get("note"):
             kept += f"; {self.info['note']}"
+        if self.readout_line:
+            kept += f"; {self.readout_line}"
         return (f"{self.method}: {self.frames} frames of '{self.source}' onto '{self.target}' as action "
                 f"'{self.action}' ({self.keys} keys, {self.seconds:.2f} s{kept})")
 
@@ -52,12 +62,17 @@ def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float
                      copy_extras: bool = True, action_name: str | None = None,
                      meshes: list | None = None,
                      source_mapping: BoneMapping | None = None,
-                     target_mapping: BoneMapping | None = None) -> RetargetReport:
+                     target_mapping: BoneMapping | None = None,
+                     readout: bool = False) -> RetargetReport:
     """Retarget the source armature's action onto the target armature (writes a new action).
 
     ``source_mapping`` / ``target_mapping`` replace the automatic bone detection (e.g. a mapping
     saved with :meth:`BoneMapping.save` and edited by the user). Nothing in the scene changes
     unless the whole run succeeds.
+
+    ``readout``: also measure penetration % and hand contact of Copy vs the result on the
+    target's mesh (:func:`..core.readout.clip_readout`), in ``info["readout"]`` (None without a
+    mesh) and as a line of :meth:`RetargetReport.summary`.
     """
     t0 = time.perf_counter()
     chosen, note = methods_mod.resolve_method(method)  # "auto": R²ET once weights exist, else Copy
@@ -81,6 +96,12 @@ def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float
     result = method_obj.retarget(motion, character)
     if not copy_extras:
         result.extra_rotations = {}
+    extra = {}
+    if readout:
+        try:  # a quality readout never costs the user the retarget itself
+            extra["readout"] = readout_mod.clip_readout(motion, character, result)
+        except Exception as exc:  # noqa: BLE001
+            extra["readout_error"] = f"no readout ({type(exc).__name__}: {exc})".splitlines()[0]
     scene = bpy.context.scene
     scene_fps = scene.render.fps / scene.render.fps_base
     written = key_writer.write_result(
@@ -92,5 +113,5 @@ def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float
         previous_action=written.previous_action.name if written.previous_action else None,
         frames=written.frames, fps=result.fps, source_preset=source_rig.preset,
         target_preset=character.rig.preset, keys=written.keys, seconds=time.perf_counter() - t0,
-        info={"note": note, **{k: v for k, v in result.info.items() if k == "root_scale"}},
+        info={"note": note, **{k: v for k, v in result.info.items() if k == "root_scale"}, **extra},
     )

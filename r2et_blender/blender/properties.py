@@ -28,7 +28,12 @@ class R2ETSceneSettings(bpy.types.PropertyGroup):
     method: bpy.props.EnumProperty(name="Method", items=_method_items, description="Retargeting method")
     copy_extras: bpy.props.BoolProperty(name="Copy Extra Bones", default=True,
                                         description="Also copy bones both rigs have outside the 22 joints (fingers, ...)")
+    show_readout: bpy.props.BoolProperty(
+        name="Quality Readout", default=True,
+        description="After each run, measure penetration % and hand contact of Copy vs the result on the target's mesh")
     last_report: bpy.props.StringProperty(name="Last Report", default="")
+    last_readout: bpy.props.StringProperty(name="Last Readout", default="",
+                                           description="The last run's readout (one line per action)")
 
 
 class R2ETMappingEntry(bpy.types.PropertyGroup):

@@ -75,10 +75,12 @@ class R2ET_OT_retarget(bpy.types.Operator):
             report = pipeline.retarget_objects(source, target, method=self.method or settings.method,
                                                copy_extras=settings.copy_extras,
                                                source_mapping=mapping_edit.override(source),
-                                               target_mapping=mapping_edit.override(target))
+                                               target_mapping=mapping_edit.override(target),
+                                               readout=settings.show_readout)
         except R2ETError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         settings.last_report = report.summary()
+        settings.last_readout = report.readout_line
         self.report({"INFO"}, report.summary())
         return {"FINISHED"}

@@ -21,13 +21,22 @@ class R2ET_PT_retarget(bpy.types.Panel):
         col.prop(settings, "target")
         layout.prop(settings, "method")
         layout.prop(settings, "copy_extras")
+        layout.prop(settings, "show_readout")
         row = layout.row()
         row.scale_y = 1.4
         row.enabled = ready(context)  # the panel's choice, or else the selection
         row.operator("r2et.retarget", icon="ARMATURE_DATA")
+        row = layout.row()
+        row.enabled = ready(context)
+        row.operator("r2et.retarget_batch", text="Retarget Every Action", icon="ACTION")
         if settings.last_report:
             box = layout.box()
             for line in settings.last_report.split("; "):
+                box.label(text=line)
+        if settings.last_readout and settings.last_readout not in settings.last_report:  # batch runs
+            box = layout.box()
+            box.label(text="Copy → result", icon="INFO")
+            for line in settings.last_readout.split("\n"):
                 box.label(text=line)
 
 
