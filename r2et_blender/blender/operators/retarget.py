@@ -53,12 +53,8 @@ class _NoArgs:
 _NO_ARGS = _NoArgs()
 
 
-class R2ET_OT_retarget(bpy.types.Operator):
-    """Retarget the source armature's action onto the target armature"""
-
-    bl_idname = "r2et.retarget"
-    bl_label = "Retarget"
-    bl_options = {"REGISTER", "UNDO"}
+class SourceTargetProps:
+    """Operator arguments shared by the retarget operators (empty = the panel's choice)."""
 
     source: bpy.props.StringProperty(name="Source", default="", options={"SKIP_SAVE"},
                                      description="Source armature name (default: the panel's choice)")
@@ -66,6 +62,14 @@ class R2ET_OT_retarget(bpy.types.Operator):
                                      description="Target armature name (default: the panel's choice)")
     method: bpy.props.StringProperty(name="Method", default="", options={"SKIP_SAVE"},
                                      description="Method name (default: the panel's choice)")
+
+
+class R2ET_OT_retarget(SourceTargetProps, bpy.types.Operator):
+    """Retarget the source armature's action onto the target armature"""
+
+    bl_idname = "r2et.retarget"
+    bl_label = "Retarget"
+    bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
         settings = context.scene.r2et

@@ -8,7 +8,7 @@ import bpy
 
 from ...core.errors import R2ETError
 from .. import mapping_edit, pipeline, preferences
-from .retarget import _resolve
+from .retarget import SourceTargetProps, _resolve
 
 SCOPES = (
     ("OBJECT", "Actions of the Source", "Every action with a slot for the source armature"),
@@ -65,19 +65,12 @@ def choose_actions(source, target, names: str = "", scope: str = "OBJECT") -> li
     return chosen
 
 
-class R2ET_OT_retarget_batch(bpy.types.Operator):
+class R2ET_OT_retarget_batch(SourceTargetProps, bpy.types.Operator):
     """Retarget several actions of the source armature onto the target (one new action each)"""
 
     bl_idname = "r2et.retarget_batch"
     bl_label = "Retarget Actions"
     bl_options = {"REGISTER", "UNDO"}
-
-    source: bpy.props.StringProperty(name="Source", default="", options={"SKIP_SAVE"},
-                                     description="Source armature name (default: the panel's choice)")
-    target: bpy.props.StringProperty(name="Target", default="", options={"SKIP_SAVE"},
-                                     description="Target armature name (default: the panel's choice)")
-    method: bpy.props.StringProperty(name="Method", default="", options={"SKIP_SAVE"},
-                                     description="Method name (default: the panel's choice)")
     actions: bpy.props.StringProperty(name="Actions", default="", options={"SKIP_SAVE"},
                                       description="Comma-separated action names (overrides the scope)")
     scope: bpy.props.EnumProperty(name="Actions", items=SCOPES, default="OBJECT",
