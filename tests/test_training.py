@@ -553,3 +553,62 @@ def test_skeleton_jitter_scales_groups_and_keeps_same_pairs():
     ratio = (ga / g)[..., 0]
     assert torch.allclose(ratio[:, 6:14], ratio[:, 6:7].expand(-1, 8))  # one factor per group
     assert not torch.allclose(ratio[:, 6], ratio[:, 14])
+
+
+def test_attraction_routed_to_own_arm(train_chars):
+    """attract_to_arms: each arm MLP gets exactly its hand's attraction gradient (the plain
+    gradient of the attraction, which only that arm moves), the legs none, the gate half."""
+    model = perturbed_model()
+    q = torch.cat([pushed_pose(), pushed_pose()], dim=0)
+    batch = manual_batch(train_chars, q, [2, 0], [2, 2])
+    out = model(batch.q_A, batch.gamma_A, batch.gamma_B, batch.phi_A, batch.phi_B)
+    contact = {k: torch.ones(2, q.shape[1], dtype=torch.bool) for k in ("left_hand", "right_hand")}
+    kw = dict(dead_zones=(0, 0, 0, 0), contact=contact)
+    routed = L.shape_terms(out, batch, train_chars, route=True, attract_to_arms=True, **kw)
+    plain = L.shape_terms(out, batch, train_chars, route=False, **kw)
+    assert torch.allclose(routed["attract"], plain["attract"], rtol=1e-5, atol=1e-7)
+    limb_params = {limb: list(model.shape_module.limbs[limb].parameters()) for limb in LIMBS}
+    for limb in ("left_arm", "right_arm"):
+        g_r, g_p = grads(routed["attract"], limb_params[limb]), grads(plain["attract"], limb_params[limb])
+        assert g_p.abs().sum() > 0, limb
+        assert torch.allclose(g_r, g_p, rtol=1e-4, atol=1e-8), limb
+    for limb in ("left_leg", "right_leg"):
+        assert grads(routed["attract"], limb_params[limb]).abs().max() == 0
+    gate = list(model.gate.parameters())
+    assert torch.allclose(grads(routed["attract"], gate), 0.5 * grads(plain["attract"], gate), rtol=1e-4, atol=1e-8)
+    # the repulsive terms keep their routing
+    for limb in LIMBS:
+        for other in LIMBS:
+            if other != limb:
+                assert grads(routed[f"R_{other}"], limb_params[limb]).abs().max() == 0
+
+
+def test_smoothness_loss_zero_for_copy_and_grows_with_wobble(train_chars):
+    q = random_pose(2, 1, seed=5, spread=0.3).expand(2, WINDOW, 22, 4).contiguous()  # a held pose
+    batch = manual_batch(train_chars, q, [0, 1], [1, 0])
+    assert float(L.smoothness_loss(q, q, batch.gamma_B, batch.height_B)) == 0.0
+    # a constant residual adds no acceleration to a held pose...
+    from r2et_blender.core.model import quat_mul
+    small = torch.tensor([0.999, 0.0447, 0.0, 0.0]).expand_as(q)
+    const = float(L.smoothness_loss(quat_mul(q, small / small.norm(dim=-1, keepdim=True)), q, batch.gamma_B, batch.height_B))
+    # ...a residual that flips sign every frame adds a lot
+    sign = torch.tensor([1.0, -1.0]).repeat(WINDOW // 2)[None, :, None, None]
+    wob = torch.cat((small[..., :1], small[..., 1:] * sign), dim=-1)
+    wobbly = float(L.smoothness_loss(quat_mul(q, wob / wob.norm(dim=-1, keepdim=True)), q, batch.gamma_B, batch.height_B))
+    assert const < 1e-6 and wobbly > 1.0
+
+
+def test_posture_jitter_is_a_held_unit_rotation_offset(motions, train_chars):
+    from r2et_blender.training.data import BatchSampler
+    sampler = BatchSampler(motions, train_chars)
+    idx = np.arange(3) % motions.num_windows
+    plain = sampler.batch(np.random.default_rng(4), idx)
+    jit = sampler.batch(np.random.default_rng(4), idx, posture_jitter_deg=12.0)
+    q, p = jit.q_A.double(), plain.q_A.double()
+    assert torch.allclose(q.norm(dim=-1), torch.ones(q.shape[:-1], dtype=q.dtype), atol=1e-5)
+    assert torch.allclose(q[:, :, 0], p[:, :, 0], atol=1e-6)          # the root is left alone
+    # the offset r = p⁻¹ q is the same on every frame of a window, and not the identity
+    conj = p * torch.tensor([1.0, -1, -1, -1], dtype=p.dtype)
+    w = (conj[..., 0] * q[..., 0] - (conj[..., 1:] * q[..., 1:]).sum(-1)).abs()  # |real part of p⁻¹q|
+    assert torch.allclose(w, w[:, :1].expand_as(w), atol=1e-5)
+    assert float(w[:, :, 1:].min()) < 0.9999

@@ -695,7 +695,7 @@ class R2ET(nn.Module):
 # ============================================================================ retargeting method
 
 
-from .r2et_inference import character_shape  # noqa: E402,F401  (re-exported)
+from .r2et_inference import DEFAULT_SMOOTHING_S, character_shape  # noqa: E402,F401  (re-exported)
 
 
 class R2ETMethod:
@@ -719,7 +719,8 @@ class R2ETMethod:
     description = "Residual retargeting network (R²ET, CVPR 2023): skeleton- and shape-aware"
 
     def __init__(self, model: R2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
-                 source_shape=None, chunk_frames: int = 2048, meta: dict | None = None):
+                 source_shape=None, chunk_frames: int = 2048, meta: dict | None = None,
+                 smoothing_s: float = DEFAULT_SMOOTHING_S):
         self.model = model
         self.strength = float(model.config.strength if strength is None else strength)
         self.joint_weights = joint_weights
@@ -727,6 +728,7 @@ class R2ETMethod:
         blend_coefficients(joint_weights, joint_modes)  # validate early
         self.source_shape = source_shape
         self.chunk_frames = int(chunk_frames)
+        self.smoothing_s = float(smoothing_s)
         self.meta = meta or {}
 
     @classmethod

@@ -37,6 +37,7 @@ import numpy as np
 from . import skeleton
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
+from .r2et_inference import DEFAULT_SMOOTHING_S
 from .types import Character, Motion, RetargetResult
 
 __all__ = [
@@ -555,7 +556,8 @@ class NumpyR2ETMethod:
     backend = "numpy"
 
     def __init__(self, model: NumpyR2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
-                 source_shape=None, chunk_frames: int = 1024, meta: dict | None = None):
+                 source_shape=None, chunk_frames: int = 1024, meta: dict | None = None,
+                 smoothing_s: float = DEFAULT_SMOOTHING_S):
         self.model = model
         self.strength = float(model.strength if strength is None else strength)
         self.joint_weights = joint_weights
@@ -563,6 +565,7 @@ class NumpyR2ETMethod:
         blend_coefficients(joint_weights, joint_modes)  # validate early
         self.source_shape = source_shape
         self.chunk_frames = int(chunk_frames)
+        self.smoothing_s = float(smoothing_s)
         self.meta = model.meta if meta is None else meta
 
     @classmethod

@@ -10,12 +10,16 @@ from typing import Callable
 
 import numpy as np
 
-from . import skeleton
+from . import quaternion as Q
+from . import skeleton, temporal
 from .blend import blend_numpy
 from .root_motion import facing_relative, with_facing
 from .types import Character, Motion, RetargetResult
 
 NUM_JOINTS = skeleton.NUM_JOINTS
+DEFAULT_SMOOTHING_S = 0.05
+"""σ (seconds) of the Gaussian that smooths the networks' residuals and gate over time
+(:func:`smooth_residuals`; 1.5 frames at 30 fps); 0 turns it off."""
 Forward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 """(q (1,T,22,4), γ_A, γ_B, φ_A, φ_B as (1,22,3) float32) → (q_sem, q_shape, w) of that chunk."""
 
@@ -43,8 +47,22 @@ def shapes(motion: Motion, character: Character, source_shape, phi_mean: np.ndar
     return np.asarray(phi_mean, dtype=np.float64), phi_b
 
 
+def smooth_residuals(q_in: np.ndarray, q_sem: np.ndarray, q_shape: np.ndarray, w: np.ndarray,
+                     sigma_frames: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smooth what the networks ADD over time, not the motion: the skeleton residual
+    Δ_s = q_in⁻¹ q_sem, the shape residual Δ_g = q_sem⁻¹ q_shape (both composed on the right, as
+    the networks apply them) and the gate w, each with a Gaussian of ``sigma_frames``; the
+    source's own frame-to-frame detail in ``q_in`` is kept exactly. Returns (q_sem, q_shape, w)."""
+    d_sem = temporal.smooth_rotations(Q.multiply(Q.inverse(q_in), q_sem), sigma_frames)
+    d_shape = temporal.smooth_rotations(Q.multiply(Q.inverse(q_sem), q_shape), sigma_frames)
+    q_sem_s = Q.normalize(Q.multiply(q_in, d_sem))
+    q_shape_s = Q.normalize(Q.multiply(q_sem_s, d_shape))
+    w_s = np.clip(temporal.smooth(w, sigma_frames), 0.0, 1.0)
+    return q_sem_s, q_shape_s, w_s
+
+
 def retarget(method, motion: Motion, character: Character, forward: Forward, phi_mean: np.ndarray,
-             **info) -> RetargetResult:
+             progress: Callable[[int, int], None] | None = None, **info) -> RetargetResult:
     """Run ``forward`` over the motion in chunks of ``method.chunk_frames`` and assemble the result
     with ``method``'s blend settings (strength, joint_weights, joint_modes, source_shape, name)."""
     from .methods import scaled_root_trajectory
@@ -61,15 +79,24 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
     q_in = q_in.astype(np.float32)
     parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
     step = max(1, int(method.chunk_frames))
+    progress = progress or getattr(method, "progress", None)  # (frames done, frames); may raise to stop
     for start in range(0, motion.num_frames, step):
         for key, value in zip(parts, forward(q_in[None, start:start + step], g_a, g_b, p_a, p_b)):
             parts[key].append(np.asarray(value[0], dtype=np.float64))
+        if progress is not None:
+            progress(min(start + step, motion.num_frames), motion.num_frames)
     empty = {"q_sem": (0, NUM_JOINTS, 4), "q_shape": (0, NUM_JOINTS, 4), "w": (0, NUM_JOINTS)}
     res = {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in parts.items()}
     # The networks run in float32: renormalise in float64 so the output is unit to 1e-12.
-    q_sem = with_facing(res["q_sem"] / np.linalg.norm(res["q_sem"], axis=-1, keepdims=True).clip(1e-12), yaw)
-    q_shape = with_facing(res["q_shape"] / np.linalg.norm(res["q_shape"], axis=-1, keepdims=True).clip(1e-12), yaw)
-    rotations = blend_numpy(q_sem, q_shape, res["w"], method.strength, method.joint_weights, method.joint_modes)
+    q_sem = Q.normalize(res["q_sem"])
+    q_shape = Q.normalize(res["q_shape"])
+    w = res["w"]
+    sigma = float(getattr(method, "smoothing_s", 0.0) or 0.0) * float(motion.fps)
+    if sigma > 0 and motion.num_frames > 2:
+        q_sem, q_shape, w = smooth_residuals(q_in.astype(np.float64), q_sem, q_shape, w, sigma)
+    q_sem = with_facing(q_sem, yaw)
+    q_shape = with_facing(q_shape, yaw)
+    rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
     scale = character.height / motion.height
     return RetargetResult(
         method=method.name,
@@ -78,6 +105,6 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
         fps=motion.fps,
         extra_rotations={k: v.copy() for k, v in motion.extra_rotations.items()},
         info={"root_scale": scale, "q_copy": motion.rotations.copy(), "q_sem": q_sem, "q_shape": q_shape,
-              "w": res["w"], "strength": method.strength, "joint_weights": method.joint_weights,
+              "w": w, "smoothing_s": float(getattr(method, "smoothing_s", 0.0) or 0.0), "strength": method.strength, "joint_weights": method.joint_weights,
               "joint_modes": method.joint_modes, "phi_A": phi_a, "phi_B": phi_b, **info},
     )

@@ -62,6 +62,10 @@ class LossWeights:
     repulsive: float = 1.0
     attractive: float = 1.0
     gate_shape: float = 0.5
+    smooth: float = 0.0
+    """This project's addition (0 = the reference): weight of :func:`.losses.smoothness_loss`
+    (the result's joint accelerations against Copy's), in stage 1 on the skeleton-aware output and
+    in stage 2 on the final output."""
 
 
 @dataclass
@@ -84,6 +88,10 @@ class TrainConfig:
     attract_truncation: float = 0.20
     """No attractive pull from points farther than this (metres) from the body; the fields'
     own truncation applies when it is smaller."""
+    attract_to_arms: bool = False
+    """This project's addition (False = the reference): route each hand's attractive term to its
+    arm's shape MLP too (see :func:`.losses.shape_terms`); with the reference routing only the
+    gate sees the attraction, so the arm MLPs push touching hands away from the body."""
     contact_threshold: float = 0.02
     """A's hand counts as touching A's body when one of its vertices is within this distance
     (metres) of, or inside, A's body."""
@@ -100,6 +108,12 @@ class TrainConfig:
     exp(N(0, σ)) per sample (A = B pairs keep one skeleton), so that the skeleton-aware module sees
     more skeletons than the few training characters and generalises to unseen ones. 0 = off (the
     reference); stage 2 never jitters (the meshes belong to the real skeletons)."""
+    posture_jitter_deg: float = 0.0
+    """Both stages: compose every non-root joint's rotation in a training window with a random
+    rotation held over the window (angle |N(0, σ)| degrees, random axis), so the networks see
+    postures beyond the training performers' (on the validation motions, another capture session,
+    the mean shoulder and upper-arm rotations differ from the training data's by 21-25°, three
+    times the training spread). 0 = off (the reference)."""
     threads: int = 2
 
     def __post_init__(self) -> None:
@@ -282,7 +296,14 @@ def _cpu() -> TrainConfig:
         stage2=StageConfig(epochs=12, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=8),
         # With 10 training characters the skeleton-aware module memorised them: on unseen ones its
         # semantic error was worse than Copy's (4.67 vs 3.71 ×1000), on seen ones better (2.53 vs 3.28).
-        skeleton_jitter=0.1,
+        skeleton_jitter=0.15,
+        # The per-frame residuals made the output jitter (3-7× Copy's joint acceleration on unseen
+        # characters); penalise the result's acceleration against Copy's (losses.smoothness_loss).
+        weights=LossWeights(smooth=1.0),
+        # The first run's shape module (gate at 1) cut penetration by 76 % but moved touching hands
+        # 37 % farther from the body: let the arm MLPs see the attraction as well.
+        attract_to_arms=True,
+        posture_jitter_deg=12.0,
     )
 
 

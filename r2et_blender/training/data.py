@@ -222,9 +222,28 @@ class BatchSampler:
         reps = -(-count // n)
         return np.concatenate([rng.permutation(n) for _ in range(reps)])[:count]
 
-    def batch(self, rng: np.random.Generator, window_index: np.ndarray, skeleton_jitter: float = 0.0) -> Batch:
+    @staticmethod
+    def _posture_jitter(rng, q: torch.Tensor, sigma_deg: float) -> torch.Tensor:
+        """``q`` (B, T, 22, 4) with every non-root joint's local rotation composed (on the right)
+        with a random rotation held over the window: axis uniform, angle |N(0, σ)|."""
+        b, _, j, _ = q.shape
+        axis = rng.normal(size=(b, j, 3))
+        axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-9)
+        angle = np.abs(rng.normal(0.0, np.radians(sigma_deg), size=(b, j, 1)))
+        angle[:, 0] = 0.0
+        r = np.concatenate((np.cos(angle / 2), axis * np.sin(angle / 2)), axis=-1)
+        r = torch.as_tensor(r, dtype=q.dtype)[:, None].expand_as(q)
+        w1, x1, y1, z1 = q.unbind(-1)
+        w2, x2, y2, z2 = r.unbind(-1)
+        return torch.stack((w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2), dim=-1)
+
+    def batch(self, rng: np.random.Generator, window_index: np.ndarray, skeleton_jitter: float = 0.0,
+              posture_jitter_deg: float = 0.0) -> Batch:
         """A batch of the given windows; ``skeleton_jitter`` > 0 scales the spine, arm and leg
-        offsets of A and B by random factors exp(N(0, σ)) (stage 1 only: see TrainConfig)."""
+        offsets of A and B by random factors exp(N(0, σ)) (stage 1 only: see TrainConfig);
+        ``posture_jitter_deg`` > 0 offsets each joint's rotation by a random rotation held over the
+        window (see TrainConfig)."""
         m = self.motions
         window_index = np.asarray(window_index, dtype=np.int64)
         b = len(window_index)
@@ -240,6 +259,8 @@ class BatchSampler:
         starts = m.windows[window_index]
         frames = starts[:, None] + np.arange(t)[None]
         q = torch.as_tensor(m.rotations[frames])
+        if posture_jitter_deg > 0:
+            q = self._posture_jitter(rng, q, posture_jitter_deg)
         vel = torch.as_tensor(m.velocity[frames])
         h_perf = torch.as_tensor(m.performer_heights[m.clip_of_window[window_index]], dtype=torch.float32)
         gamma_a, gamma_b = self._gamma[char_a], self._gamma[char_b]

@@ -158,6 +158,24 @@ def semantic_loss(q: torch.Tensor, offsets: torch.Tensor, q_src: torch.Tensor, o
     return ((s - s_src) ** 2).sum((-1, -2)).mean()
 
 
+def smoothness_loss(q: torch.Tensor, q_ref: torch.Tensor, offsets: torch.Tensor, height: torch.Tensor) -> torch.Tensor:
+    """This project's addition (not in the reference): the networks act on each frame alone, so a
+    residual that changes quickly with the pose adds jitter Copy does not have. Penalise the
+    difference between the joint accelerations of the result (``q`` on ``offsets``) and of Copy
+    (``q_ref``, the input rotations, on the same skeleton): squared second differences over time of
+    root-centred positions, divided by the height², summed over x, y, z, averaged over samples,
+    frames and joints, × 10⁴ (so that a residual adding 0.01 h/frame² costs about 1)."""
+    if q.shape[1] < 3:
+        return q.sum() * 0.0
+    p = local_positions(q, offsets)
+    with torch.no_grad():
+        p_ref = local_positions(q_ref, offsets)
+    def acc(x):
+        return x[:, 2:] - 2.0 * x[:, 1:-1] + x[:, :-2]
+    h = height.to(q.dtype)[:, None, None, None]
+    return 1e4 * (((acc(p) - acc(p_ref)) / h) ** 2).sum(-1).mean()
+
+
 # ----------------------------------------------------------------------------- adversarial
 
 
@@ -267,9 +285,14 @@ def _scale_grad(x: torch.Tensor, factor: float) -> torch.Tensor:
     return factor * x + (1.0 - factor) * x.detach()
 
 
+HAND_LIMB = {"left_hand": "left_arm", "right_hand": "right_arm"}
+"""The limb whose shape MLP moves each hand."""
+
+
 def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead_zones=(3.0, 6.0, 10.0, 15.0),
                 scale: float = 1000.0, contact: dict[str, torch.Tensor] | None = None,
-                attract_truncation: float = 0.2, gate_factor: float = 0.5, route: bool = True) -> dict[str, torch.Tensor]:
+                attract_truncation: float = 0.2, gate_factor: float = 0.5, route: bool = True,
+                attract_to_arms: bool = False) -> dict[str, torch.Tensor]:
     """Stage-2 repulsive terms ``R_<limb>`` and the attractive term ``attract``.
 
     Geometry: B's mesh is skinned (LBS) with the final rotations on B's skeleton; the repulsive
@@ -284,7 +307,10 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
     are detached, and ``attract`` from rotations in which all shape residuals are detached; the
     gate's output enters every term through a ``gate_factor`` (0.5) gradient scale. Summing the
     terms with weight 1 therefore gives limb MLP ℓ exactly ∇R_ℓ and the gate exactly
-    ``0.5 · ∇(Σ_ℓ R_ℓ + A)``, in one backward pass. With ``route=False`` every term is computed
+    ``0.5 · ∇(Σ_ℓ R_ℓ + A)``, in one backward pass. ``attract_to_arms`` (this project's
+    addition; the reference routes the attraction to the gate only): each hand's attraction is
+    computed from its own arm's version, so that arm's MLP also learns to keep a touching hand on
+    the body instead of pushing it away with the rest of the arm. With ``route=False`` every term is computed
     from ``out.q`` with plain gradients (for tests and monitoring).
     """
     q_sem = out.q_sem.detach()
@@ -339,8 +365,14 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
         if not sum(counts):
             continue
         k = len(LIMBS)
-        verts = np.concatenate([samples[name] if n else samples[name][:0] for name, n in zip(hands, counts)])
-        x = skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=verts)
+        xs = []
+        for name, n in zip(hands, counts):
+            if not n:
+                continue
+            # the hand's own arm version (its arm MLP learns from it) or the all-detached one
+            v = LIMBS.index(HAND_LIMB[name]) if (route and attract_to_arms) else k
+            xs.append(skin(ch.vertices, ch.weights, ch.tpose, rot[v, idx], pos[v, idx], vertex_indices=samples[name]))
+        x = torch.cat(xs, dim=-2)
         d_all = ch.sampler.outside(x, rot[k, idx], pos[k, idx], truncate=True)
         if attract_truncation < ch.sampler.truncation:
             d_all = torch.where(d_all < attract_truncation, d_all, torch.zeros_like(d_all))

@@ -47,7 +47,7 @@ __all__ = ["Trainer", "compute_normalization", "CHECKPOINT_FORMAT", "LOG_COLUMNS
 
 CHECKPOINT_FORMAT = "r2et-blender-train-checkpoint"
 CHECKPOINT_VERSION = 1
-LOG_COLUMNS = ("step", "epoch", "stage", "total", "adv", "rec", "rot", "sem", "cons", "reg",
+LOG_COLUMNS = ("step", "epoch", "stage", "total", "adv", "rec", "rot", "sem", "cons", "reg", "smooth",
                *(f"R_{limb}" for limb in LIMBS), "attract", "contact_frac", "d_loss", "d_real", "d_fake",
                "d_stepped", "lr", "step_seconds", "seconds")
 DATA_LICENCE = ("Trained on the Bandai Namco Research Motion Dataset (© 2022 Bandai Namco Research Inc., "
@@ -358,7 +358,8 @@ class Trainer:
             for i in range(steps):
                 t0 = time.perf_counter()
                 batch = self.sampler.batch(rng, order[i * s.batch_size:(i + 1) * s.batch_size],
-                                           skeleton_jitter=self.config.skeleton_jitter if stage == 1 else 0.0)
+                                           skeleton_jitter=self.config.skeleton_jitter if stage == 1 else 0.0,
+                                           posture_jitter_deg=self.config.posture_jitter_deg)
                 if stage == 1:
                     terms = self.step_stage1(batch, opt, opt_d)
                 else:
@@ -441,6 +442,9 @@ class Trainer:
         fake = L.motion_features(q, batch.gamma_B, batch.vel_B, batch.height_B)
         terms["adv"] = L.generator_loss(self.disc, fake)
         terms["total"] = w.adv * terms["adv"] + w.rec * terms["rec"] + w.rot * terms["rot"] + w.sem * terms["sem"]
+        if w.smooth > 0:
+            terms["smooth"] = L.smoothness_loss(q, batch.q_A, batch.gamma_B, batch.height_B)
+            terms["total"] = terms["total"] + w.smooth * terms["smooth"]
         terms["_real"], terms["_fake"] = real, fake
         return terms
 
@@ -476,10 +480,13 @@ class Trainer:
             "adv": L.generator_loss(self.disc, L.motion_features(q, batch.gamma_B, batch.vel_B, batch.height_B)),
         }
         terms["ret"] = w.adv * terms["adv"] + w.cons * terms["cons"] + w.rot * terms["rot"] + w.reg * terms["reg"]
+        if w.smooth > 0:
+            terms["smooth"] = L.smoothness_loss(q, batch.q_A, batch.gamma_B, batch.height_B)
+            terms["ret"] = terms["ret"] + w.smooth * terms["smooth"]
         contact = L.contact_masks(batch, self.characters, cfg.contact_threshold)
         shape = L.shape_terms(out, batch, self.characters, dead_zones=cfg.dead_zones, scale=cfg.penetration_scale,
                               contact=contact, attract_truncation=cfg.attract_truncation,
-                              gate_factor=w.gate_shape, route=route)
+                              gate_factor=w.gate_shape, route=route, attract_to_arms=cfg.attract_to_arms)
         terms.update(shape)
         rep = sum(shape[f"R_{limb}"] for limb in LIMBS)
         terms["total"] = terms["ret"] + w.repulsive * rep + w.attractive * shape["attract"]
