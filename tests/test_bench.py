@@ -127,3 +127,19 @@ def test_method_registry_without_weights_offers_copy_and_optim():
     assert (chosen == "r2et") == ("r2et" in names)
     if chosen == "copy":
         assert "Copy" in note
+
+
+def test_merge_results_joins_methods_of_one_protocol_only():
+    import pytest
+    from r2et_blender.bench.cli import merge_results
+
+    base = {"windows": 3, "pairs_per_window": 2, "frame_step": 4, "pairs": [["a", "b"]], "motions": [],
+            "methods": {"copy": {"all": {"x": 1}}}, "traces": {"copy": {}}, "wall_seconds": 2.0}
+    other = dict(base, methods={"optim": {"all": {"x": 2}}, "copy": {"all": {"x": 9}}}, traces={"optim": {}},
+                 wall_seconds=5.0)
+    merged = merge_results(base, other)
+    assert set(merged["methods"]) == {"copy", "optim"}
+    assert merged["methods"]["copy"]["all"]["x"] == 1          # the new run wins
+    assert set(merged["traces"]) == {"copy", "optim"} and merged["wall_seconds"] == 7.0
+    with pytest.raises(ValueError, match="frame_step"):
+        merge_results(base, dict(other, frame_step=2))

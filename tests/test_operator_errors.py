@@ -5,9 +5,11 @@ returned, and the scene is left exactly as it was (same objects, same actions, s
 assignments, nothing new in ``bpy.data.actions``).
 
 In the ``bpy`` module an operator whose reports hold an ERROR raises ``RuntimeError("Error: MSG")``
-from ``bpy.ops`` (the return value is then not seen), so each case is checked twice: through
-``bpy.ops.r2et.retarget`` (the message), and by calling the installed operator's ``execute`` with a
-stand-in ``self`` that records its reports (the return value and the report type).
+from ``bpy.ops`` (the return value is then not seen), so each case is checked three times: through
+``bpy.ops.r2et.retarget`` (the message), by calling the installed operator's ``execute`` with a
+stand-in ``self`` that records its reports (the return value and the report type), and through the
+modal run the UI starts (``invoke``: the operator module's ``start_modal`` and ``modal_step`` driven
+with stand-in timer events), which must give the same one line.
 """
 from __future__ import annotations
 
@@ -27,6 +29,31 @@ def scene(installed_extension, empty_scene):
 @pytest.fixture
 def op_class(installed_extension):
     return importlib.import_module(installed_extension.__name__ + ".blender.operators.retarget").R2ET_OT_retarget
+
+
+def _modal_error(op_class, source, target, method):
+    """The one-line ERROR of the modal run (start + timer events), or None when it succeeds."""
+    import bpy
+
+    module = importlib.import_module(op_class.__module__)
+    reports = []
+    op = types.SimpleNamespace(source=source, target=target, method=method,
+                               report=lambda kind, msg: reports.append((set(kind), msg)))
+    try:
+        module.start_modal(op, bpy.context)
+    except module.R2ETError as exc:
+        return str(exc)
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING")
+    for _ in range(100_000):
+        result = module.modal_step(op, bpy.context, timer)
+        if result != {"RUNNING_MODAL"}:
+            break
+    assert op._r2et_run.ui.timer is None, "the modal run left its timer"
+    if result == {"FINISHED"}:
+        return None
+    assert result == {"CANCELLED"}, result
+    assert len(reports) == 1 and reports[0][0] == {"ERROR"}, reports
+    return reports[0][1]
 
 
 # --- helpers ----------------------------------------------------------------------------------
@@ -103,6 +130,9 @@ def _expect_error(op_class, *, source="", target="", method="", contains=()):
     assert result == {"CANCELLED"}, result
     assert reports == [({"ERROR"}, message)], reports
     assert _snapshot() == before, "the scene changed after a refused retarget"
+
+    assert _modal_error(op_class, source, target, method) == message
+    assert _snapshot() == before, "the scene changed after a refused modal retarget"
 
     for part in contains:
         assert part in message, f"{part!r} not in {message!r}"
@@ -261,3 +291,58 @@ def test_only_source_chosen_and_active(scene, op_class):
     src.select_set(True)
     bpy.context.view_layer.objects.active = src
     _expect_error(op_class, contains=("Choose a source and a target",))
+
+
+def test_source_is_not_a_humanoid(scene, op_class):
+    """An animated armature whose bones map to no humanoid (names or hierarchy)."""
+    import bpy
+
+    arm_data = bpy.data.armatures.new("Crane")
+    crane = bpy.data.objects.new("Crane", arm_data)
+    bpy.context.scene.collection.objects.link(crane)
+    bpy.context.view_layer.objects.active = crane
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(4):
+        eb = arm_data.edit_bones.new(f"Segment{i}")
+        eb.head, eb.tail = (0, 0, i * 0.5), (0, 0, (i + 1) * 0.5)
+        eb.parent = parent
+        parent = eb
+    bpy.ops.object.mode_set(mode="OBJECT")
+    _animate(crane)
+    tgt, _mesh = _target()
+    _choose(crane, tgt)
+    _expect_error(op_class, contains=("Crane",))
+
+
+def test_action_longer_than_max_frames(scene, op_class, installed_extension):
+    """Keys at frames 1 and 100,002: refused from the action's frame range, before any frame is
+    sampled (so the test is quick)."""
+    scene_reader = importlib.import_module(installed_extension.__name__ + ".blender.scene_reader")
+    src, _ = rigs.build_character("mixamo", "T", name="Long", with_mesh=False, location=(-1.5, 0, 0))
+    _animate(src, frames=(1, scene_reader.MAX_FRAMES + 2))
+    tgt, _mesh = _target()
+    _choose(src, tgt)
+    message = _expect_error(op_class, contains=("100002 frames", f"at most {scene_reader.MAX_FRAMES}"))
+    assert message.startswith("The action is")
+
+
+def test_linked_source_is_read(scene, op_class, tmp_path):
+    """A source linked from a library (its action linked too) is only read: that works."""
+    import bpy
+
+    rig, _ = rigs.build_character("mixamo", "T", name="LibSrc", with_mesh=False)
+    action = _animate(rig)
+    action.use_fake_user = True
+    lib_path = tmp_path / "lib.blend"
+    bpy.data.libraries.write(str(lib_path), {rig, action}, fake_user=True)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    with bpy.data.libraries.load(str(lib_path), link=True) as (data_from, data_to):
+        data_to.objects = ["LibSrc"]
+    linked = data_to.objects[0]
+    bpy.context.scene.collection.objects.link(linked)
+    assert linked.library is not None and linked.animation_data.action is not None
+    tgt, _mesh = _target()
+    _choose(linked, tgt)
+    assert bpy.ops.r2et.retarget() == {"FINISHED"}
+    assert tgt.animation_data.action.name.endswith("→ Tgt")

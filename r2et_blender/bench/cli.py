@@ -83,6 +83,34 @@ def bundled_characters(split: str) -> list[Path]:
     return [f for f in files if json.loads(f.with_suffix(".json").read_text()).get("split") == split]
 
 
+PROTOCOL_KEYS = ("windows", "pairs_per_window", "frame_step", "pairs", "motions")
+
+
+def merge_results(results: dict, earlier: dict) -> dict:
+    """``results`` with the methods of ``earlier`` added (those of ``results`` win), when both
+    used the same protocol (windows, pairs, frame step, motions); raises ValueError otherwise."""
+    for key in PROTOCOL_KEYS:
+        if key in results and key in earlier and results[key] != earlier[key]:
+            raise ValueError(f"the two runs differ in '{key}'; merge only runs of one protocol")
+    merged = dict(results)
+    methods = dict(earlier.get("methods", {}))
+    methods.update(results["methods"])
+    merged["methods"] = methods
+    if "traces" in earlier or "traces" in results:
+        merged["traces"] = {**earlier.get("traces", {}), **results.get("traces", {})}
+    merged["wall_seconds"] = results.get("wall_seconds", 0.0) + earlier.get("wall_seconds", 0.0)
+    return merged
+
+
+def _set_threads(threads: int) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("torch") is not None:
+        import torch
+
+        torch.set_num_threads(max(1, int(threads)))
+
+
 def main(argv=None) -> int:
     from ..dataset import bandai
 
@@ -101,12 +129,22 @@ def main(argv=None) -> int:
                     help=f"N pairs per window, cycling through the pairs (default: all; with --split {VAL_PROTOCOL['pairs_per_window']})")
     ap.add_argument("--frame-step", type=int, default=None,
                     help=f"mesh measures on every N-th frame (default 2; with --split {VAL_PROTOCOL['frame_step']})")
+    ap.add_argument("--weights", type=Path, default=None,
+                    help="R²ET weights (.pt, or .npz for numpy) for r2et, r2et_wo_gw, r2et_wo_w (default: models/)")
+    ap.add_argument("--merge", type=Path, default=None,
+                    help="results.json of an earlier run with the same protocol: its methods join this table")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered contact sheet")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     try:
+        _set_threads(args.threads)
+        if args.weights is not None:
+            from ..core import methods as methods_mod
+
+            methods_mod.set_backend("auto", args.weights)
         if args.split:
             motions = load_cached_motions(args.cache, args.split)
             char_files = args.characters or bundled_characters(args.character_split)
@@ -126,6 +164,14 @@ def main(argv=None) -> int:
         print(f"error: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}", file=sys.stderr)
         return 1
     results["wall_seconds"] = time.perf_counter() - t0
+    if args.weights is not None:
+        results["weights"] = str(args.weights)
+    if args.merge is not None:
+        try:
+            results = merge_results(results, json.loads(Path(args.merge).read_text()))
+        except (OSError, ValueError) as exc:
+            print(f"error: --merge: {str(exc).splitlines()[0]}", file=sys.stderr)
+            return 1
     runner.write_json(results, args.out)
     (args.out / "results.md").write_text(report.markdown(results))
     report.plots(results, args.out)

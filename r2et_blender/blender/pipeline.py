@@ -14,6 +14,9 @@ from ..core import readout as readout_mod
 from ..core.errors import R2ETError, RigError
 from ..core.mapping import BoneMapping, validate_mapping
 from . import key_writer, scene_reader
+from . import balance
+from . import progress as progress_mod
+from .progress import Progress
 
 
 @dataclass
@@ -63,7 +66,7 @@ def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float
                      meshes: list | None = None,
                      source_mapping: BoneMapping | None = None,
                      target_mapping: BoneMapping | None = None,
-                     readout: bool = False) -> RetargetReport:
+                     readout: bool = False, progress=None) -> RetargetReport:
     """Retarget the source armature's action onto the target armature (writes a new action).
 
     ``source_mapping`` / ``target_mapping`` replace the automatic bone detection (e.g. a mapping
@@ -73,7 +76,51 @@ def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float
     ``readout``: also measure penetration % and hand contact of Copy vs the result on the
     target's mesh (:func:`..core.readout.clip_readout`), in ``info["readout"]`` (None without a
     mesh) and as a line of :meth:`RetargetReport.summary`.
+
+    ``progress``: called with a :class:`.progress.Progress` after each step (every
+    ``scene_reader.READ_CHUNK`` frames read, the bodies, each chunk of frames R²ET infers, the
+    readout, the keys); an exception it raises (e.g. :class:`.progress.Cancelled`) stops the run
+    and nothing is written.
     """
+    return progress_mod.drive(retarget_steps(
+        source_obj, target_obj, method, fps=fps, copy_extras=copy_extras, action_name=action_name,
+        meshes=meshes, source_mapping=source_mapping, target_mapping=target_mapping, readout=readout,
+        progress=progress), progress)
+
+
+def _infer(method_obj, motion, character, copy_extras: bool, report=None):
+    """The method (bpy-free); ``report(done, total)`` per chunk of frames where it has chunks."""
+    try:
+        method_obj.progress = report  # read by core.r2et_inference (R²ET); other methods ignore it
+    except AttributeError:
+        pass
+    result = method_obj.retarget(motion, character)
+    if not copy_extras:
+        result.extra_rotations = {}
+    return result
+
+
+def _readout(motion, character, result, _report=None) -> dict:
+    """The quality readout (bpy-free) as ``info`` entries; never fails the run."""
+    try:
+        return {"readout": readout_mod.clip_readout(motion, character, result)}
+    except Exception as exc:  # noqa: BLE001  (a quality readout never costs the user the retarget itself)
+        return {"readout_error": f"no readout ({type(exc).__name__}: {exc})".splitlines()[0]}
+
+
+def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float | None = None,
+                   copy_extras: bool = True, action_name: str | None = None,
+                   meshes: list | None = None,
+                   source_mapping: BoneMapping | None = None,
+                   target_mapping: BoneMapping | None = None,
+                   readout: bool = False, progress=None, threaded: bool = False):
+    """:func:`retarget_objects` as a generator: yields a :class:`.progress.Progress` per step and
+    returns the :class:`RetargetReport` (the modal operator advances it on a timer). The keys are
+    written in its last step, so closing it earlier leaves the scene as it was.
+
+    ``threaded``: the method and the readout run in a worker thread (they never touch bpy) and
+    their progress is yielded while they run; otherwise they run inline and report chunks to
+    ``progress`` directly."""
     t0 = time.perf_counter()
     chosen, note = methods_mod.resolve_method(method)  # "auto": R²ET once weights exist, else Copy
     method_obj = methods_mod.get_method(chosen)
@@ -86,28 +133,43 @@ def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float
         validate_mapping(source_mapping, scene_reader.bone_list(source_obj))
     if target_mapping is not None:
         validate_mapping(target_mapping, scene_reader.bone_list(target_obj))
-    motion, source_rig = scene_reader.read_motion(source_obj, fps=fps, extras=copy_extras, mapping=source_mapping)
+    yield Progress("start")
+    motion, source_rig = yield from progress_mod.stage("read", scene_reader.iter_read_motion(
+        source_obj, fps=fps, extras=copy_extras, mapping=source_mapping))
+    yield Progress("read", motion.num_frames, motion.num_frames)
     if scene_reader.skinned_meshes(source_obj) and source_rig.reference == "rest":
         try:  # the performer's body, when it has one (R²ET reads its shape)
             motion.source = scene_reader.read_character(source_obj, rig=source_rig)
         except R2ETError:
             motion.source = None
     character = scene_reader.read_character(target_obj, meshes=meshes, mapping=target_mapping)
-    result = method_obj.retarget(motion, character)
-    if not copy_extras:
-        result.extra_rotations = {}
+    yield Progress("bodies")
+    t = motion.num_frames
+    if threaded:  # the modal operator: inference in a worker thread, the UI stays responsive
+        result = yield from progress_mod.in_worker(
+            "infer", lambda report: _infer(method_obj, motion, character, copy_extras, report), t)
+    else:
+        chunk = None if progress is None else (lambda done, total: progress(Progress("infer", done, total)))
+        result = _infer(method_obj, motion, character, copy_extras, chunk)
+    yield Progress("infer", t, t)
     extra = {}
     if readout:
-        try:  # a quality readout never costs the user the retarget itself
-            extra["readout"] = readout_mod.clip_readout(motion, character, result)
-        except Exception as exc:  # noqa: BLE001
-            extra["readout_error"] = f"no readout ({type(exc).__name__}: {exc})".splitlines()[0]
+        if threaded:
+            extra = yield from progress_mod.in_worker("readout", lambda report: _readout(
+                motion, character, result, report), 1)
+        else:
+            extra = _readout(motion, character, result)
+        yield Progress("readout")
+    yield Progress("write", 0, 1)
     scene = bpy.context.scene
     scene_fps = scene.render.fps / scene.render.fps_base
     written = key_writer.write_result(
         target_obj, character.rig, result, action_name=action_name or action_name_for(source_obj, target_obj),
         frame_start=motion.frame_start, scene_fps=scene_fps,
     )
+    # The balance sliders' cache (R²ET intermediates on the result action); never fails the run.
+    note = "; ".join(n for n in (note, balance.store_result(
+        target_obj, written.action, character.rig, result, frame_start=motion.frame_start, scene_fps=scene_fps)) if n)
     return RetargetReport(
         source=source_obj.name, target=target_obj.name, method=method_obj.name, action=written.action.name,
         previous_action=written.previous_action.name if written.previous_action else None,

@@ -1,5 +1,7 @@
 """Settings of the add-on: the scene's (``scene.r2et``: source, target, method, options, last
-report) and each armature's editable bone mapping (``Object.r2et_mapping`` and its flags)."""
+report), each armature's editable bone mapping (``Object.r2et_mapping`` and its flags) and each
+target's balance settings (``Object.r2et_balance``: strength k and, per joint the shape module
+moves, mode / gain / fixed weight; animatable, see ``balance.py``)."""
 from __future__ import annotations
 
 import bpy
@@ -43,9 +45,55 @@ class R2ETMappingEntry(bpy.types.PropertyGroup):
     bone: bpy.props.StringProperty(name="Bone", description="Bone of this armature mapped to the joint (empty: none)")
 
 
-CLASSES = [R2ETSceneSettings, R2ETMappingEntry]
+def _on_balance(self, context) -> None:
+    from .balance import on_setting_changed
 
-_OBJECT_PROPS = ("r2et_mapping", "r2et_mapping_index", "r2et_mapping_override", "r2et_mapping_preset")
+    on_setting_changed(self, context)
+
+
+def _balance_mode_items():
+    from .balance import MODES
+
+    return MODES
+
+
+class R2ETBalanceJoint(bpy.types.PropertyGroup):
+    """Balance of one joint: how much of the shape-aware result replaces the semantic one."""
+
+    mode: bpy.props.EnumProperty(
+        name="Mode", items=_balance_mode_items(), default="learned", update=_on_balance,
+        description="Learned: the network's gate w scaled by k and the gain; Fixed: a constant weight")
+    gain: bpy.props.FloatProperty(
+        name="Gain", min=0.0, max=2.0, default=1.0, update=_on_balance,
+        description="Learned mode: t = k · gain · w (0 = semantics only, 1 = the network's balance)")
+    weight: bpy.props.FloatProperty(
+        name="Weight", min=0.0, max=1.0, default=0.5, update=_on_balance,
+        description="Fixed mode: t = weight (0 = semantics-preserving pose, 1 = penetration-free pose)")
+
+
+class R2ETBalanceSettings(bpy.types.PropertyGroup):
+    """Balance of a target's R²ET result (paper Fig. 8): strength and one entry per shape joint."""
+
+    strength: bpy.props.FloatProperty(
+        name="Strength", min=0.0, max=1.0, default=0.8, update=_on_balance,
+        description="Global strength k of the learned balance (t = k · gain · w); the model's default is 0.8")
+    status: bpy.props.StringProperty(name="Status", default="", options=set(),
+                                     description="Last problem re-blending this armature's action")
+
+
+def _add_balance_joints() -> None:
+    from .balance import BALANCE_JOINTS
+
+    for name in BALANCE_JOINTS:  # one entry per joint: r2et_balance.<Joint>.mode / gain / weight
+        R2ETBalanceSettings.__annotations__[name] = bpy.props.PointerProperty(type=R2ETBalanceJoint, name=name)
+
+
+_add_balance_joints()
+
+CLASSES = [R2ETSceneSettings, R2ETMappingEntry, R2ETBalanceJoint, R2ETBalanceSettings]
+
+_OBJECT_PROPS = ("r2et_mapping", "r2et_mapping_index", "r2et_mapping_override", "r2et_mapping_preset",
+                 "r2et_balance")
 
 
 def attach() -> None:
@@ -58,6 +106,10 @@ def attach() -> None:
         description="Retarget with the bone mapping edited in the list instead of the automatic detection")
     bpy.types.Object.r2et_mapping_preset = bpy.props.StringProperty(
         name="Preset", default="", description="Preset the edited mapping came from")
+    bpy.types.Object.r2et_balance = bpy.props.PointerProperty(
+        type=R2ETBalanceSettings, name="R²ET Balance",
+        description="Balance between the semantics-preserving and the penetration-free pose of this "
+                    "target's R²ET result")
 
 
 def detach() -> None:

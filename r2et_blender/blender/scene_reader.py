@@ -136,6 +136,34 @@ def sample_frames(start: float, end: float, scene_fps: float, fps: float | None)
     return start + step * np.arange(count)
 
 
+READ_CHUNK = 200
+"""Frames sampled between two yields of :func:`iter_read_motion` (progress / cancel points)."""
+_SIMULATIONS = {"CLOTH", "SOFT_BODY", "PARTICLE_SYSTEM", "DYNAMIC_PAINT", "FLUID", "COLLISION"}
+
+
+def _skin_to_mute(obj) -> list:
+    """Armature modifiers (shown in the viewport) of the scene's meshes, switched off while
+    ``obj``'s poses are sampled: bone matrices do not depend on them, and deforming skinned
+    meshes (the source's own, a target that already has an action) is most of a frame change's
+    cost. Meshes that ``obj`` depends on (a constraint target, a parent), linked or overridden
+    meshes and meshes with a simulation (whose cache must not be touched) are left alone."""
+    needed = {getattr(c, "target", None) for pb in obj.pose.bones for c in pb.constraints}
+    needed |= {getattr(c, "target", None) for c in obj.constraints}
+    parent = obj.parent
+    while parent is not None:
+        needed.add(parent)
+        parent = parent.parent
+    return [m for ob in bpy.context.scene.objects
+            if ob.type == "MESH" and ob not in needed and ob.library is None and ob.override_library is None
+            and not any(md.type in _SIMULATIONS for md in ob.modifiers)
+            for m in ob.modifiers if m.type == "ARMATURE" and m.show_viewport]
+
+
+def _show(modifiers, on: bool) -> None:
+    for m in modifiers:
+        m.show_viewport = on
+
+
 def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
                 frame_range: tuple[float, float] | None = None, extras: bool = True,
                 mapping: mapping_mod.BoneMapping | None = None) -> tuple[Motion, Rig]:
@@ -143,6 +171,20 @@ def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
 
     The action itself is only evaluated, never modified.
     """
+    steps = iter_read_motion(obj, rig, fps=fps, frame_range=frame_range, extras=extras, mapping=mapping)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
+                     frame_range: tuple[float, float] | None = None, extras: bool = True,
+                     mapping: mapping_mod.BoneMapping | None = None):
+    """:func:`read_motion` as a generator: yields ``(frames read, frames)`` every
+    :data:`READ_CHUNK` frames and returns ``(Motion, Rig)``. Closing it early leaves the scene as
+    it was (current frame restored)."""
     _check_armature(obj, "source")
     start, end = frame_range or action_range(obj)
     scene = bpy.context.scene
@@ -154,12 +196,20 @@ def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
     mats = np.empty((t, len(bones), 4, 4))
     worlds = np.empty((t, 4, 4))
     current = (scene.frame_current, scene.frame_subframe)
+    muted = _skin_to_mute(obj)
     try:
         for k, f in enumerate(frames):
+            if k % READ_CHUNK == 0:
+                _show(muted, False)
             _set_frame(scene, float(f))
             mats[k] = _pose_matrices(obj, order)
             worlds[k] = world_from_armature(obj)
+            if (k + 1) % READ_CHUNK == 0 and k + 1 < t:
+                _show(muted, True)  # between chunks the scene looks as it was
+                scene.frame_set(current[0], subframe=current[1])
+                yield k + 1, t
     finally:
+        _show(muted, True)
         scene.frame_set(current[0], subframe=current[1])
     if rig is None:
         # A rest pose that is no standing humanoid (BVH straight-line rests): the frame of the

@@ -93,11 +93,13 @@ def _bundled(name: str):
     return next((p for p in (here / "models" / name, here.parent / "models" / name) if p.is_file()), None)
 
 
-def _register_torch_methods(backend: str = "auto") -> str | None:
-    """R²ET (with the bundled weights, if any) on ``backend`` (see :data:`BACKENDS`), and the
-    ``optim`` baseline where torch is installed. Nothing heavy is imported until a method is
-    used. Returns the backend R²ET got ("torch" or "numpy"), None when no weights fit."""
+def _register_torch_methods(backend: str = "auto", weights_file=None) -> str | None:
+    """R²ET (with the bundled weights, if any, or ``weights_file``: a .pt, or a .npz for the
+    numpy backend) on ``backend`` (see :data:`BACKENDS`), and the ``optim`` baseline where torch
+    is installed. Nothing heavy is imported until a method is used. Returns the backend R²ET got
+    ("torch" or "numpy"), None when no weights fit."""
     import importlib.util
+    from pathlib import Path
 
     if backend not in BACKENDS:
         raise R2ETError(f"Unknown R²ET backend '{backend}'; use {', '.join(BACKENDS)}")
@@ -113,9 +115,20 @@ def _register_torch_methods(backend: str = "auto") -> str | None:
             return OptimRetarget()
 
         _REGISTRY["optim"] = optim
-    weights = _bundled(BUNDLED_WEIGHTS) if has_torch and backend != "numpy" else None
+    chosen = Path(weights_file) if weights_file is not None else None
+    if chosen is not None and not chosen.is_file():
+        raise R2ETError(f"No R²ET weights file '{chosen}'")
+    if chosen is not None and chosen.suffix == ".npz":
+        weights, npz_choice = None, chosen
+    elif chosen is not None:
+        if not has_torch:
+            raise R2ETError(f"'{chosen.name}' needs PyTorch; give the .npz export for the numpy backend")
+        weights, npz_choice = chosen, None
+    else:
+        weights = _bundled(BUNDLED_WEIGHTS) if has_torch and backend != "numpy" else None
+        npz_choice = _bundled(BUNDLED_NUMPY_WEIGHTS) if backend != "torch" else None
     if weights is None:
-        npz = _bundled(BUNDLED_NUMPY_WEIGHTS) if backend != "torch" else None
+        npz = npz_choice
         if npz is None:
             return None
         from .numpy_model import register_numpy_methods
@@ -142,11 +155,11 @@ def _register_torch_methods(backend: str = "auto") -> str | None:
     return "torch"
 
 
-def set_backend(backend: str) -> str | None:
-    """Re-register R²ET on ``backend`` (the add-on preference: auto / torch / numpy). Returns
-    the backend in use (None: no weights for it). Raises R2ETError (one line) for torch
-    without PyTorch."""
-    return _register_torch_methods(backend)
+def set_backend(backend: str, weights_file=None) -> str | None:
+    """Re-register R²ET on ``backend`` (the add-on preference: auto / torch / numpy), with the
+    bundled weights or ``weights_file``. Returns the backend in use (None: no weights for it).
+    Raises R2ETError (one line) for torch without PyTorch or a missing file."""
+    return _register_torch_methods(backend, weights_file)
 
 
 _register_torch_methods()

@@ -92,6 +92,11 @@ class TrainConfig:
     """This project's addition (False = the reference): route each hand's attractive term to its
     arm's shape MLP too (see :func:`.losses.shape_terms`); with the reference routing only the
     gate sees the attraction, so the arm MLPs push touching hands away from the body."""
+    gate_cons: bool = True
+    """Stage 2: whether L_cons (the tie to the stage-1 result) also trains the gate (True = the
+    reference). It pulls w towards 0 on every frame while the repulsive terms push it up only on
+    the few frames above a dead zone, and a sigmoid pushed far to 0 stops learning; with False
+    the gate learns from the shape terms, L_adv, L_rot and L_reg only."""
     contact_threshold: float = 0.02
     """A's hand counts as touching A's body when one of its vertices is within this distance
     (metres) of, or inside, A's body."""

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from ..core.errors import R2ETError
-from ..core.model import R2ET, Discriminator, Normalization
+from ..core.model import R2ET, Discriminator, Normalization, blend
 from . import losses as L
 from .config import LIMBS, TIME_BUDGET_MINUTES, TrainConfig, estimate_seconds
 from .data import BatchSampler, MotionData, TrainCharacter
@@ -473,8 +473,10 @@ class Trainer:
         cfg, w = self.config, self.config.weights
         out = self._forward(batch) if out is None else out
         q = out.q
+        # cfg.gate_cons False: L_cons trains the limb MLPs only (the gate's w is detached in it)
+        q_cons = q if cfg.gate_cons else blend(out.q_sem.detach(), out.q_shape, out.w_used.detach(), 1.0)
         terms = {
-            "cons": L.consistency_loss(q, out.q_sem, batch),
+            "cons": L.consistency_loss(q_cons, out.q_sem, batch),
             "rot": L.twist_loss(q, cfg.twist_limit_deg),
             "reg": L.gate_regularizer(out.w),
             "adv": L.generator_loss(self.disc, L.motion_features(q, batch.gamma_B, batch.vel_B, batch.height_B)),

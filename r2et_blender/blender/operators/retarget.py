@@ -1,13 +1,19 @@
 """``r2et.retarget``: retarget the source armature's action onto the target armature.
 
 An armature whose "Use Edited Mapping" is on (``Object.r2et_mapping_override``) is read with its
-edited bone mapping (the Bone Mapping panel) instead of the automatic detection."""
+edited bone mapping (the Bone Mapping panel) instead of the automatic detection.
+
+From the UI (``invoke``) it runs as a modal operator on a window timer: a progress bar and a
+status bar line while it reads the action, infers and writes the keys; Esc cancels and leaves the
+scene as it was. ``execute`` (scripts, ``blender -b``, the bpy module) runs the same steps at once.
+One run is one undo step."""
 from __future__ import annotations
 
 import bpy
 
 from ...core.errors import R2ETError
 from .. import mapping_edit, pipeline, preferences
+from .. import progress as progress_mod
 
 
 def _resolve(context, op) -> tuple:
@@ -64,27 +70,87 @@ class SourceTargetProps:
                                      description="Method name (default: the panel's choice)")
 
 
+def _arguments(op, context) -> tuple:
+    """(source, target, keyword arguments of :func:`.pipeline.retarget_steps`) for a run of
+    ``op`` (also the batch operator's); applies the add-on preferences. Raises R2ETError."""
+    settings = context.scene.r2et
+    source, target = _resolve(context, op)
+    preferences.apply(context)  # backend, model file, threads of the add-on preferences
+    return source, target, {
+        "method": op.method or settings.method, "copy_extras": settings.copy_extras,
+        "source_mapping": mapping_edit.override(source), "target_mapping": mapping_edit.override(target),
+        "readout": settings.show_readout,
+    }
+
+
+def _finished(op, context, report) -> None:
+    settings = context.scene.r2et
+    settings.last_report = report.summary()
+    settings.last_readout = report.readout_line
+    op.report({"INFO"}, report.summary())
+
+
+def _finish(op, context, report) -> set:
+    _finished(op, context, report)
+    return {"FINISHED"}
+
+
+def start_modal(op, context) -> None:
+    """Set ``op`` up for :func:`modal_step`: ``op._r2et_run``, a :class:`.progress.ModalRun` of
+    a :class:`.progress.RetargetJob` whose method runs in a worker thread. Raises R2ETError."""
+    source, target, kwargs = _arguments(op, context)
+    job = progress_mod.RetargetJob(source, target, threaded=True, **kwargs)
+    op._r2et_run = progress_mod.ModalRun(context, job, f"R²ET: '{source.name}' → '{target.name}'", _finish)
+
+
+def modal_step(op, context, event) -> set:
+    """The modal handler of a run set up by a ``start_modal`` (also the batch operator's)."""
+    return op._r2et_run.handle(op, context, event)
+
+
+def stop_modal(op) -> None:
+    """Blender cancels the operator (window closed, file loaded): stop, change nothing."""
+    run = getattr(op, "_r2et_run", None)
+    if run is not None:
+        run.stop()
+
+
+def invoke_modal(op, context, start) -> set:
+    """``invoke`` of the retarget operators: a modal run (``start(op, context)`` sets it up)
+    where an event loop can drive it, else ``execute`` at once (background, the bpy module)."""
+    if bpy.app.background or context.window is None:
+        return op.execute(context)
+    try:
+        start(op, context)
+    except R2ETError as exc:
+        op.report({"ERROR"}, str(exc))
+        return {"CANCELLED"}
+    context.window_manager.modal_handler_add(op)
+    return {"RUNNING_MODAL"}
+
+
 class R2ET_OT_retarget(SourceTargetProps, bpy.types.Operator):
-    """Retarget the source armature's action onto the target armature"""
+    """Retarget the source armature's action onto the target armature (Esc cancels)"""
 
     bl_idname = "r2et.retarget"
     bl_label = "Retarget"
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        settings = context.scene.r2et
         try:
-            source, target = _resolve(context, self)
-            preferences.apply(context)  # backend, model file, threads of the add-on preferences
-            report = pipeline.retarget_objects(source, target, method=self.method or settings.method,
-                                               copy_extras=settings.copy_extras,
-                                               source_mapping=mapping_edit.override(source),
-                                               target_mapping=mapping_edit.override(target),
-                                               readout=settings.show_readout)
+            source, target, kwargs = _arguments(self, context)
+            report = pipeline.retarget_objects(source, target, **kwargs)
         except R2ETError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        settings.last_report = report.summary()
-        settings.last_readout = report.readout_line
-        self.report({"INFO"}, report.summary())
+        _finished(self, context, report)
         return {"FINISHED"}
+
+    def invoke(self, context, _event):
+        return invoke_modal(self, context, start_modal)
+
+    def modal(self, context, event):
+        return modal_step(self, context, event)
+
+    def cancel(self, _context):
+        stop_modal(self)

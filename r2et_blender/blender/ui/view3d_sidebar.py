@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import bpy
 
+from ...core.errors import R2ETError
+from .. import balance
 from ..operators.retarget import ready
 
 
@@ -99,3 +101,54 @@ class R2ET_PT_mapping(bpy.types.Panel):
             sub.enabled = len(obj.r2et_mapping) > 0
             op = sub.operator("r2et.mapping_save", text="Save", icon="FILE_TICK")
             op.role = role
+
+
+class R2ET_PT_balance(bpy.types.Panel):
+    """Balance of the target's R²ET result (paper Fig. 8): from the semantics-preserving pose
+    (weight 0) to the penetration-free one (weight 1), per limb joint; re-blends without running
+    the networks."""
+
+    bl_label = "Balance"
+    bl_idname = "R2ET_PT_balance"
+    bl_parent_id = "R2ET_PT_retarget"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "R²ET"
+
+    def draw(self, context):
+        layout = self.layout
+        try:
+            obj = balance.target_for(context)
+        except R2ETError as exc:
+            layout.label(text=str(exc), icon="INFO")
+            return
+        ok, message = balance.panel_state(obj)
+        settings = balance.settings_of(obj)
+        if not ok or settings is None:
+            layout.label(text=message, icon="INFO")
+            return
+        layout.label(text=message, icon="ACTION")
+        layout.prop(settings, "strength", slider=True)
+        row = layout.row(align=True)
+        row.operator("r2et.balance_semantics", text="Semantics Only")
+        row.operator("r2et.balance_shape", text="Shape Only")
+        row = layout.row(align=True)
+        row.operator("r2et.balance_reset", text="Reset to Learned", icon="LOOP_BACK")
+        row.operator("r2et.balance_apply", text="Re-blend", icon="FILE_REFRESH")
+        for limb, joints in balance.LIMBS:
+            box = layout.box()
+            box.label(text=limb)
+            col = box.column(align=True)
+            for joint, label in joints:
+                js = getattr(settings, joint)
+                row = col.row(align=True)
+                split = row.split(factor=0.3, align=True)
+                split.label(text=label)
+                split.prop(js, "mode", text="")
+                split.prop(js, "weight" if js.mode == "fixed" else "gain", slider=True)
+        animated = balance.animated_paths(obj)
+        if animated:
+            layout.label(text=f"{len(animated)} animated setting(s): after editing their keys press Re-blend",
+                         icon="KEYINGSET")
+        if settings.status:
+            layout.label(text=settings.status, icon="ERROR")

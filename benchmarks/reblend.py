@@ -1,0 +1,109 @@
+"""Benchmark: the balance slider path (re-blend of cached R²ET intermediates + rewrite of the
+rotation keys of the bones the blend moves) for 1,000 frames. Target: ≤ 30 ms.
+
+Run: .venv/bin/python benchmarks/reblend.py [--frames 1000] [--repeat 20] [--convention mixamo]
+Builds a synthetic test character (tests/rigs.py, fingers and twist bones included), writes a
+synthetic R²ET result (q_sem, q_shape on the 10 shape joints, gate w) through the key writer and
+the balance cache exactly as ``pipeline.retarget_objects`` does, then times
+``balance.reblend_object`` (what every slider move and button runs), a slider move through
+its update callback, and the same re-blend with animated settings (strength and two joints keyed).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
+os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp())
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+
+import r2et_blender  # noqa: E402
+from r2et_blender.blender import balance, key_writer, scene_reader  # noqa: E402
+from r2et_blender.core import quaternion as Q  # noqa: E402
+from r2et_blender.core import skeleton as S  # noqa: E402
+from r2et_blender.core.blend import blend_numpy  # noqa: E402
+from r2et_blender.core.types import RetargetResult  # noqa: E402
+
+
+def synthetic_result(rig, t: int, seed: int = 0) -> RetargetResult:
+    rng = np.random.default_rng(seed)
+    q_sem = Q.normalize(Q.identity((t, 22)) + 0.2 * rng.normal(size=(t, 22, 4)))
+    q_shape = q_sem.copy()
+    dq = Q.normalize(Q.identity((t, len(S.SHAPE_JOINTS))) + 0.3 * rng.normal(size=(t, len(S.SHAPE_JOINTS), 4)))
+    q_shape[:, S.SHAPE_JOINTS] = Q.multiply(q_sem[:, S.SHAPE_JOINTS], dq)
+    w = rng.uniform(size=(t, 22))
+    root = np.cumsum(0.01 * rng.normal(size=(t, 3)), axis=0) + rig.tpose_offsets[0]
+    return RetargetResult("r2et", blend_numpy(q_sem, q_shape, w, 0.8), root, fps=30.0,
+                          info={"q_sem": q_sem, "q_shape": q_shape, "w": w, "strength": 0.8,
+                                "joint_weights": None, "joint_modes": None})
+
+
+def timed(fn, repeat: int) -> list[float]:
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def line(label: str, times: list[float]) -> str:
+    return f"  {label}: best {min(times) * 1000:.1f} ms, median {statistics.median(times) * 1000:.1f} ms"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--convention", default="mixamo", choices=("mixamo", "ue", "rigify"))
+    args = ap.parse_args()
+    import rigs
+
+    r2et_blender.register()  # the balance settings (Object.r2et_balance) and their callbacks
+    bpy.ops.wm.read_homefile(use_empty=True)
+    arm, _ = rigs.build_character(args.convention, "T", with_mesh=False)
+    rig = scene_reader.read_rig(arm)
+    t = args.frames
+    result = synthetic_result(rig, t)
+    written = key_writer.write_result(arm, rig, result, action_name="bench", frame_start=1.0)
+    t0 = time.perf_counter()
+    note = balance.store_result(arm, written.action, rig, result, frame_start=1.0,
+                                scene_fps=bpy.context.scene.render.fps / bpy.context.scene.render.fps_base)
+    stored = time.perf_counter() - t0
+    assert not note, note
+    cache = balance.load_cache(written.action)
+    settings = arm.r2et_balance
+    rep = balance.reblend_object(arm)
+    print(f"re-blend: {t} frames, {len(rig.bone_names)}-bone {args.convention} rig, {rep.bones} bones rewritten "
+          f"({rep.keys} keys; {len(cache.rig.bone_names)} bones posed)")
+    print(f"  storing the cache after the run (pipeline hook): {stored * 1000:.1f} ms")
+    static = timed(lambda: balance.reblend_object(arm), args.repeat)
+    print(line("re-blend + key rewrite (balance.reblend_object)", static))
+    values = iter(np.linspace(0.0, 2.0, args.repeat))
+    slider = timed(lambda: setattr(settings.LeftArm, "gain", float(next(values))), args.repeat)
+    assert settings.status == "", settings.status
+    print(line("slider move (property update callback)", slider))
+    # Animated settings: strength and two joints keyed over the clip.
+    settings.keyframe_insert("strength", frame=1)
+    settings.LeftArm.keyframe_insert("gain", frame=1)
+    settings.RightForeArm.keyframe_insert("mode", frame=1)
+    settings.strength, settings.LeftArm.gain, settings.RightForeArm.mode = 0.2, 1.5, "fixed"
+    settings.keyframe_insert("strength", frame=t)
+    settings.LeftArm.keyframe_insert("gain", frame=t)
+    settings.RightForeArm.keyframe_insert("mode", frame=t // 2)
+    animated = timed(lambda: balance.reblend_object(arm), args.repeat)
+    print(line(f"re-blend with {len(balance.animated_paths(arm))} animated settings", animated))
+    best = min(static)
+    print(f"target <= 30 ms: {'met' if best <= 0.030 else 'NOT met'} ({best * 1000:.1f} ms)")
+
+
+if __name__ == "__main__":
+    main()
