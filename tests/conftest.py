@@ -123,3 +123,22 @@ def export_test_character(path: Path, **build_kwargs) -> Path:
         ob.select_set(ob in (arm, mesh))
     bpy.ops.export_scene.gltf(filepath=str(path), use_selection=True, export_format="GLB")
     return path
+
+
+@pytest.fixture(scope="session")
+def random_r2et_npz(tmp_path_factory) -> Path:
+    """A randomly initialised cpu-preset R²ET, moved off its identity initialisation (so the shape
+    module and the gate change the pose), exported for the numpy backend (no trained weights are
+    needed for tests of the add-on's plumbing)."""
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    from r2et_blender.core.model import R2ET, preset_config
+    from r2et_blender.core.model_io import export_numpy
+
+    torch.manual_seed(0)
+    model = R2ET(preset_config("cpu"))
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.05)
+    return export_numpy(tmp_path_factory.mktemp("random_r2et") / "r2et_random.npz", model.eval())

@@ -17,19 +17,8 @@ TOL = 1e-5  # keys are float32 and so are the cached intermediates
 
 
 @pytest.fixture(scope="module")
-def model_file(tmp_path_factory):
-    torch = pytest.importorskip("torch")
-    torch.set_num_threads(1)
-    from r2et_blender.core.model import R2ET, preset_config
-    from r2et_blender.core.model_io import export_numpy
-
-    torch.manual_seed(0)
-    model = R2ET(preset_config("cpu"))
-    g = torch.Generator().manual_seed(1)
-    with torch.no_grad():  # off the initialisation: the shape module is no longer the identity
-        for p in model.parameters():
-            p.add_(torch.randn(p.shape, generator=g) * 0.05)
-    return export_numpy(tmp_path_factory.mktemp("balance") / "r2et_random.npz", model.eval())
+def model_file(random_r2et_npz):
+    return random_r2et_npz
 
 
 @pytest.fixture

@@ -612,3 +612,20 @@ def test_posture_jitter_is_a_held_unit_rotation_offset(motions, train_chars):
     w = (conj[..., 0] * q[..., 0] - (conj[..., 1:] * q[..., 1:]).sum(-1)).abs()  # |real part of p⁻¹q|
     assert torch.allclose(w, w[:, :1].expand_as(w), atol=1e-5)
     assert float(w[:, :, 1:].min()) < 0.9999
+
+
+def test_skeleton_mix_blends_training_skeletons(motions, train_chars):
+    from r2et_blender.training.data import BatchSampler
+    sampler = BatchSampler(motions, train_chars)
+    idx = np.arange(8) % motions.num_windows
+    b = sampler.batch(np.random.default_rng(7), idx, skeleton_mix=True)
+    plain = sampler.batch(np.random.default_rng(7), idx)
+    assert torch.equal(b.char_A, plain.char_A) if isinstance(b.char_A, torch.Tensor) else np.array_equal(b.char_A, plain.char_A)
+    same = np.asarray(b.char_A == b.char_B)
+    assert torch.allclose(b.gamma_A[same], b.gamma_B[same])                 # A = B pairs keep one skeleton
+    assert not torch.allclose(b.gamma_A, plain.gamma_A)
+    lo = torch.stack([c.offsets for c in train_chars]).min(0).values - 1e-6
+    hi = torch.stack([c.offsets for c in train_chars]).max(0).values + 1e-6
+    for g in (b.gamma_A, b.gamma_B):                                        # blends stay inside the cast's range
+        assert bool(((g >= lo) & (g <= hi)).all())
+    assert torch.allclose(b.height_A, torch.as_tensor([float(skeleton.height(g.numpy().astype(np.float64))) for g in b.gamma_A]), atol=1e-4)

@@ -100,8 +100,9 @@ def _render_child(blend: Path, out_dir: Path, frames: list[int], engine: str, la
         bpy.ops.render.render(write_still=True)
 
 
-def tile(images: list[Path], out: Path, columns: int) -> Path:
-    """Tile equally sized PNGs into one PNG (row-major, top-left first), with bpy's image API."""
+def tiled_pixels(images: list[Path], columns: int) -> np.ndarray:
+    """Equally sized PNGs tiled row-major (top-left first) into one RGBA float array (H, W, 4) in
+    Blender's pixel order (bottom row first), read with bpy's image API."""
     import bpy
 
     tiles = []
@@ -118,7 +119,16 @@ def tile(images: list[Path], out: Path, columns: int) -> Path:
         # Blender images start at the bottom row: the first tile goes to the top.
         y0 = (rows - 1 - r) * h
         sheet[y0:y0 + h, c * w:(c + 1) * w] = t
-    img = bpy.data.images.new("r2et_contact_sheet", columns * w, rows * h, alpha=True)
+    return sheet
+
+
+def tile(images: list[Path], out: Path, columns: int) -> Path:
+    """Tile equally sized PNGs into one PNG (row-major, top-left first), with bpy's image API."""
+    import bpy
+
+    sheet = tiled_pixels(images, columns)
+    rows_h, cols_w = sheet.shape[:2]
+    img = bpy.data.images.new("r2et_contact_sheet", cols_w, rows_h, alpha=True)
     img.pixels.foreach_set(sheet.ravel())
     img.filepath_raw = str(out)
     img.file_format = "PNG"

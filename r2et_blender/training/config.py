@@ -113,6 +113,11 @@ class TrainConfig:
     exp(N(0, σ)) per sample (A = B pairs keep one skeleton), so that the skeleton-aware module sees
     more skeletons than the few training characters and generalises to unseen ones. 0 = off (the
     reference); stage 2 never jitters (the meshes belong to the real skeletons)."""
+    skeleton_mix: bool = False
+    """Stage 1 only: replace A's and B's skeletons by blends (1 − t)·γ + t·γ' with another
+    training character's, t ~ U(0, 1), so the skeleton-aware module sees a continuum of realistic
+    skeletons between the training characters (applied before ``skeleton_jitter``). False = the
+    reference."""
     posture_jitter_deg: float = 0.0
     """Both stages: compose every non-root joint's rotation in a training window with a random
     rotation held over the window (angle |N(0, σ)| degrees, random axis), so the networks see
@@ -301,7 +306,11 @@ def _cpu() -> TrainConfig:
         stage2=StageConfig(epochs=12, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=8),
         # With 10 training characters the skeleton-aware module memorised them: on unseen ones its
         # semantic error was worse than Copy's (4.67 vs 3.71 ×1000), on seen ones better (2.53 vs 3.28).
-        skeleton_jitter=0.15,
+        # Jitter alone (σ = 0.15) taught it large corrections for large differences and made the
+        # real, smaller ones worse (train characters without jitter: 0.757 vs Copy 0.620 ×1000);
+        # blends of the training skeletons keep the differences realistic, a small jitter on top.
+        skeleton_mix=True,
+        skeleton_jitter=0.04,
         # The per-frame residuals made the output jitter (3-7× Copy's joint acceleration on unseen
         # characters); penalise the result's acceleration against Copy's (losses.smoothness_loss).
         weights=LossWeights(smooth=1.0),

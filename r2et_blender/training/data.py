@@ -238,12 +238,26 @@ class BatchSampler:
         return torch.stack((w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
                             w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2), dim=-1)
 
+    def _mix(self, rng, gamma_a, gamma_b, same):
+        """Each skeleton blended with another training character's: (1 − t)·γ + t·γ', t ~ U(0, 1)
+        (A = B pairs keep one skeleton)."""
+        b = gamma_a.shape[0]
+        nc = self._gamma.shape[0]
+        out = []
+        for gamma in (gamma_a, gamma_b):
+            partner = self._gamma[rng.integers(0, nc, size=b)]
+            t = torch.as_tensor(rng.random(b), dtype=gamma.dtype)[:, None, None]
+            out.append((1.0 - t) * gamma + t * partner)
+        mixed_b = torch.where(torch.as_tensor(same)[:, None, None], out[0], out[1])
+        return out[0], mixed_b
+
     def batch(self, rng: np.random.Generator, window_index: np.ndarray, skeleton_jitter: float = 0.0,
-              posture_jitter_deg: float = 0.0) -> Batch:
+              posture_jitter_deg: float = 0.0, skeleton_mix: bool = False) -> Batch:
         """A batch of the given windows; ``skeleton_jitter`` > 0 scales the spine, arm and leg
         offsets of A and B by random factors exp(N(0, σ)) (stage 1 only: see TrainConfig);
         ``posture_jitter_deg`` > 0 offsets each joint's rotation by a random rotation held over the
-        window (see TrainConfig)."""
+        window; ``skeleton_mix`` blends each skeleton with another training character's (see
+        TrainConfig)."""
         m = self.motions
         window_index = np.asarray(window_index, dtype=np.int64)
         b = len(window_index)
@@ -265,6 +279,9 @@ class BatchSampler:
         h_perf = torch.as_tensor(m.performer_heights[m.clip_of_window[window_index]], dtype=torch.float32)
         gamma_a, gamma_b = self._gamma[char_a], self._gamma[char_b]
         h_a, h_b = self._height[char_a], self._height[char_b]
+        if skeleton_mix and nc > 1:
+            gamma_a, gamma_b = self._mix(rng, gamma_a, gamma_b, np.asarray(char_a == char_b))
+            h_a, h_b = _heights(gamma_a), _heights(gamma_b)
         if skeleton_jitter > 0:
             gamma_a, gamma_b = self._jitter(rng, gamma_a, gamma_b, np.asarray(char_a == char_b), skeleton_jitter)
             h_a, h_b = _heights(gamma_a), _heights(gamma_b)

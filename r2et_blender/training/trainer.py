@@ -359,7 +359,8 @@ class Trainer:
                 t0 = time.perf_counter()
                 batch = self.sampler.batch(rng, order[i * s.batch_size:(i + 1) * s.batch_size],
                                            skeleton_jitter=self.config.skeleton_jitter if stage == 1 else 0.0,
-                                           posture_jitter_deg=self.config.posture_jitter_deg)
+                                           posture_jitter_deg=self.config.posture_jitter_deg,
+                                           skeleton_mix=self.config.skeleton_mix and stage == 1)
                 if stage == 1:
                     terms = self.step_stage1(batch, opt, opt_d)
                 else:
