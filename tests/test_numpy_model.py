@@ -164,29 +164,46 @@ def test_erf_and_positional_encoding():
 def test_forward_matches_torch_cpu_preset(cpu_model):
     model, path = cpu_model
     net = NumpyR2ET.load(path)
-    assert net.dtype == np.float64 and net.strength == model.config.strength
+    assert net.dtype == np.float32 and net.strength == model.config.strength  # float32 by default
+    net64 = net.astype(np.float64)
     rng = np.random.default_rng(0)
-    for b, t in ((1, 1), (3, 12)):
+    for b, t in ((1, 1), (3, 12), (1, 200)):
         args = inputs(rng, b, t)
         assert (args[0][..., 0] < 0).any()  # negative-w inputs are covered
         out_t = torch_forward(model, args)
         out_n = net.forward(*args, strength=1.0)
+        assert out_n["q_sem"].dtype == out_n["w"].dtype == np.float32
         assert set(out_n) >= {"q_copy", "q_sem", "q_shape", "w"}
         diffs = max_diff(out_t, out_n, ("q_sem", "q_shape", "w", "dq_s", "dq_g", "q"))
         assert max(diffs.values()) < TOL, diffs
         assert np.array_equal(out_n["q_copy"], args[0])
-        # Against the same torch model in float64, the two agree to rounding: every quirk is
-        # reproduced, the 1e-5 margin above is only torch's float32 arithmetic.
-        exact = max_diff(torch_forward(copy.deepcopy(model).double(), args, torch.float64), out_n)
+        # In float64, against the same torch model in float64, the two agree to rounding: every
+        # quirk is reproduced, the margin above is only float32 arithmetic.
+        out_64 = net64.forward(*args, strength=1.0)
+        assert out_64["q_sem"].dtype == np.float64
+        exact = max_diff(torch_forward(copy.deepcopy(model).double(), args, torch.float64), out_64)
         assert max(exact.values()) < 1e-10, exact
+        assert max(max_diff(out_t, out_64).values()) < TOL
     # The shape module really moves the limbs, and the gate is not constant.
     limbs = list(S.SHAPE_JOINTS)
     assert np.abs(out_n["q_shape"][:, :, limbs] - out_n["q_sem"][:, :, limbs]).max() > 1e-2
     assert out_n["w"].std() > 1e-3
-    # The float32 backend is close too.
-    out_32 = net.astype(np.float32).forward(*args)
-    assert out_32["q_sem"].dtype == np.float32
-    assert max(max_diff(out_t, out_32).values()) < 1e-4
+
+
+def test_float32_gelu():
+    """The float32 GELU (A&S erf, torch's CPU form) against the exact one: Φ within 3e-7
+    (A&S's 0.75e-7 plus float32 rounding), everywhere (tails included)."""
+    from r2et_blender.core.numpy_model import gelu
+
+    x32 = np.concatenate([np.linspace(-12, 12, 100001), [0.0, -0.0, 1e-30, -1e-30, 40.0, -40.0, -1e4]]
+                         ).astype(np.float32)
+    x = x32.astype(np.float64)
+    ref = np.array([v * 0.5 * math.erfc(-v / math.sqrt(2.0)) for v in x])  # erfc: no cancellation
+    g = gelu(x32)
+    assert g.dtype == np.float32 and g.shape == x.shape
+    assert np.all(np.abs(g - ref) <= 3e-7 * np.abs(x) + 1e-30)
+    assert np.abs(gelu(x) - ref).max() < 1e-14  # float64: Cephes erf
+    assert np.abs(g - torch.nn.functional.gelu(torch.as_tensor(x32)).numpy()).max() < 2e-6
 
 
 def test_sign_of_input_does_not_matter_and_frames_are_independent(cpu_model):

@@ -171,6 +171,29 @@ def test_orthonormalize():
     np.testing.assert_allclose(np.linalg.det(Q.orthonormalize(refl)), 1.0)
 
 
+def test_orthonormalize_fast_path_is_the_svd_polar_factor():
+    """The Newton fast path (Blender's float32 rotations × uniform scale) and the SVD fallback
+    (non-uniform scale, shear, noise, reflections, singular) give the SVD's polar factor, in
+    one mixed batch too."""
+    rng = np.random.default_rng(2)
+    r = Q.to_matrix(random_quats(rng, 300))
+    cases = {
+        "float32": r.astype(np.float32).astype(np.float64),
+        "cm": r * 0.01,
+        "non-uniform": r * rng.uniform(0.5, 2.0, size=(300, 1, 3)),
+        "noisy": r + 0.2 * rng.normal(size=r.shape),
+        "shear": r @ np.array([[1.0, 0.6, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+        "reflection": r @ np.diag([1.0, -1.0, 1.0]),
+        "singular": r @ np.diag([1.0, 1.0, 0.0]),
+    }
+    for name, m in cases.items():
+        np.testing.assert_allclose(Q.orthonormalize(m), Q._orthonormalize_svd(m), atol=1e-11, err_msg=name)
+    mixed = np.stack(list(cases.values()), axis=1)  # (300, 7, 3, 3)
+    np.testing.assert_allclose(Q.orthonormalize(mixed), Q._orthonormalize_svd(mixed), atol=1e-11)
+    assert Q.orthonormalize(np.zeros((0, 3, 3))).shape == (0, 3, 3)
+    np.testing.assert_allclose(Q.orthonormalize(np.eye(3).astype(np.float32)), np.eye(3), atol=1e-6)
+
+
 # ----------------------------------------------------------------------------- axis-angle
 
 

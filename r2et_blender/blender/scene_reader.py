@@ -193,8 +193,11 @@ def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
     bones = ordered_bones(obj)
     order = _pose_index(obj, bones)
     t = len(frames)
-    mats = np.empty((t, len(bones), 4, 4))
-    worlds = np.empty((t, 4, 4))
+    # Raw float32 buffers, filled by foreach_get per frame and converted once at the end
+    # (pose_bone.matrix and matrix_world come column-major).
+    raw = np.empty((t, len(obj.pose.bones) * 16), dtype=np.float32)
+    raw_world = np.empty((t, 16), dtype=np.float32)
+    pose_bones = obj.pose.bones
     current = (scene.frame_current, scene.frame_subframe)
     muted = _skin_to_mute(obj)
     try:
@@ -202,8 +205,8 @@ def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
             if k % READ_CHUNK == 0:
                 _show(muted, False)
             _set_frame(scene, float(f))
-            mats[k] = _pose_matrices(obj, order)
-            worlds[k] = world_from_armature(obj)
+            pose_bones.foreach_get("matrix", raw[k])
+            obj.path_resolve("matrix_world", False).foreach_get(raw_world[k])
             if (k + 1) % READ_CHUNK == 0 and k + 1 < t:
                 _show(muted, True)  # between chunks the scene looks as it was
                 scene.frame_set(current[0], subframe=current[1])
@@ -211,6 +214,8 @@ def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
     finally:
         _show(muted, True)
         scene.frame_set(current[0], subframe=current[1])
+    mats = raw.reshape(t, -1, 4, 4).transpose(0, 1, 3, 2)[:, order].astype(np.float64)
+    worlds = CANONICAL_FROM_BLENDER @ raw_world.reshape(t, 4, 4).transpose(0, 2, 1).astype(np.float64)
     if rig is None:
         # A rest pose that is no standing humanoid (BVH straight-line rests): the frame of the
         # action closest to standing defines the T-pose (up to 64 frames evenly spaced are tried).
@@ -260,19 +265,43 @@ def _mesh_arrays(mesh_obj, rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray
     me.calc_loop_triangles()
     tri = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
     me.loop_triangles.foreach_get("vertices", tri)
-    bone_of_group = {}
-    names = {n: i for i, n in enumerate(rig.bone_names)}
-    for g in mesh_obj.vertex_groups:
+    return verts, tri.reshape(-1, 3), _skin_weights(mesh_obj, rig.bone_names)
+
+
+def _skin_weights(mesh_obj, bone_names) -> np.ndarray:
+    """(V, B) float32 vertex-group weights of the groups named like ``bone_names`` (other groups
+    ignored). Blender has no bulk access to vertex-group weights, so the (group, weight) pairs
+    are gathered in one pass over the vertices and scattered with numpy."""
+    me = mesh_obj.data
+    n, nb = len(me.vertices), len(bone_names)
+    names = {name: i for i, name in enumerate(bone_names)}
+    groups = mesh_obj.vertex_groups
+    bone_of_group = np.full(max((g.index for g in groups), default=-1) + 1, -1, dtype=np.int64)
+    for g in groups:
         if g.name in names:
             bone_of_group[g.index] = names[g.name]
-    weights = np.zeros((n, len(rig.bone_names)), dtype=np.float32)
-    if bone_of_group:
-        for v in me.vertices:
-            for g in v.groups:
-                b = bone_of_group.get(g.group)
-                if b is not None:
-                    weights[v.index, b] += g.weight
-    return verts, tri.reshape(-1, 3), weights
+    weights = np.zeros((n, nb), dtype=np.float32)
+    if not (bone_of_group >= 0).any() or n == 0:
+        return weights
+    counts, group, value = [], [], []
+    add_count, add_group, add_value = counts.append, group.append, value.append
+    for v in me.vertices:
+        gs = v.groups
+        add_count(len(gs))
+        for g in gs:
+            add_group(g.group)
+            add_value(g.weight)
+    if not group:
+        return weights
+    rows = np.repeat(np.arange(n), counts)
+    group_arr = np.asarray(group, dtype=np.int64)
+    valid = group_arr < len(bone_of_group)
+    bone = np.full(len(group_arr), -1, dtype=np.int64)
+    bone[valid] = bone_of_group[group_arr[valid]]
+    keep = bone >= 0
+    flat = np.bincount(rows[keep] * nb + bone[keep], weights=np.asarray(value, dtype=np.float32)[keep],
+                       minlength=n * nb)
+    return flat.reshape(n, nb).astype(np.float32)
 
 
 def read_character(obj, *, rig: Rig | None = None, meshes: list | None = None,

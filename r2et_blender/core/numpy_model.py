@@ -17,9 +17,12 @@ there. It reproduces the torch modules exactly (see :mod:`r2et_blender.core.mode
 - F_w on ``22 × [std(γ_B), φ_B, std(q^γ)]``, sigmoid; deterministic (no dropout, no all-ones
   replacement).
 
-The arithmetic runs in float64 by default (the torch model's float32 result is then matched to
-its own rounding, ~1e-6); ``dtype=np.float32`` is faster and slightly less exact. Frames are
-evaluated all at once (no per-frame loop).
+The arithmetic runs in float32 by default, weights and activations, like the torch model (about
+twice as fast as float64; GELU's erf is then the float32 Abramowitz–Stegun form torch's CPU
+kernel uses, |error| ≤ 1.5e-7); the callers renormalise the output quaternions in float64
+(:func:`r2et_blender.core.r2et_inference.retarget`). ``dtype=np.float64`` reproduces a float64
+torch model to rounding (~1e-12; Cephes erf). Frames are evaluated all at once (no per-frame
+loop).
 
 This module must never import torch (directly or through another module): the tests check it.
 """
@@ -123,9 +126,53 @@ _GELU_BLOCK = 1 << 14
 whole-array passes over millions of elements)."""
 
 
+# Abramowitz & Stegun 7.1.26: erfc(z) = t·(a1 + t·(a2 + t·(a3 + t·(a4 + t·a5))))·exp(−z²) with
+# t = 1/(1 + p·z), z ≥ 0, |error| ≤ 1.5e-7 (the form of torch's vectorised float32 erf on CPU).
+_AS_P = 0.3275911
+_AS_A = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
+
+
+def _gelu_float32(x: np.ndarray) -> np.ndarray:
+    """GELU in float32 without masks: ``x·Φ(x) = max(x, 0) − |x|·Φ(−|x|)`` with
+    ``Φ(−|x|) = erfc(|x|/√2)/2`` by A&S 7.1.26 (no cancellation for x < 0); |error| ≤ 1e-7·|x|
+    plus float32 rounding. Works in cache-sized blocks on preallocated buffers."""
+    x = np.ascontiguousarray(x, dtype=np.float32)
+    out = np.empty_like(x)
+    src, dst = x.reshape(-1), out.reshape(-1)
+    f = np.float32
+    p = f(_AS_P / math.sqrt(2.0))
+    a = [f(0.5 * c) for c in _AS_A]  # the ½ of Φ = erfc/2 folded into the coefficients
+    one, minus_half = f(1.0), f(-0.5)
+    size = min(_GELU_BLOCK, src.size)
+    z, t, r = (np.empty(size, dtype=np.float32) for _ in range(3))
+    for i in range(0, src.size, _GELU_BLOCK):
+        xb, ob = src[i:i + _GELU_BLOCK], dst[i:i + _GELU_BLOCK]
+        k = xb.size
+        zb, tb, rb = z[:k], t[:k], r[:k]
+        np.abs(xb, out=zb)
+        np.multiply(zb, p, out=tb)
+        tb += one
+        np.reciprocal(tb, out=tb)                   # t = 1 / (1 + p·|x|/√2)
+        np.multiply(tb, a[4], out=rb)
+        for c in a[3::-1]:
+            rb += c
+            rb *= tb
+        np.multiply(zb, zb, out=tb)
+        tb *= minus_half
+        np.exp(tb, out=tb)                          # exp(−x²/2)
+        rb *= tb                                    # Φ(−|x|)
+        rb *= zb
+        np.maximum(xb, f(0.0), out=ob)
+        ob -= rb
+    return out
+
+
 def gelu(x: np.ndarray) -> np.ndarray:
-    """Exact GELU ``x·Φ(x) = x/2·(1 + erf(x/√2))`` (torch's default ``nn.GELU()``), in x's dtype;
-    erf in float64."""
+    """Exact GELU ``x·Φ(x) = x/2·(1 + erf(x/√2))`` (torch's default ``nn.GELU()``), in x's dtype:
+    float32 input by the float32 A&S form (:func:`_gelu_float32`), anything else with the
+    float64 Cephes erf."""
+    if np.asarray(x).dtype == np.float32:
+        return _gelu_float32(x)
     x = np.ascontiguousarray(x)
     out = np.empty_like(x)
     src, dst = x.reshape(-1), out.reshape(-1)
@@ -292,7 +339,7 @@ class NumpyR2ET:
 
     def __init__(self, config: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
                  normalization: Mapping[str, np.ndarray], meta: dict | None = None,
-                 dtype=np.float64, name: str = "weights"):
+                 dtype=np.float32, name: str = "weights"):
         self.config = dict(config)
         self.meta = dict(meta or {})
         self.dtype = np.dtype(dtype)
@@ -308,7 +355,7 @@ class NumpyR2ET:
     # ---------------------------------------------------------------- loading
 
     @classmethod
-    def load(cls, path_npz, dtype=np.float64) -> "NumpyR2ET":
+    def load(cls, path_npz, dtype=np.float32) -> "NumpyR2ET":
         """Read an ``.npz`` written by :func:`r2et_blender.core.model_io.export_numpy`.
 
         Raises :class:`R2ETError` with a one-line message when the file is missing, unreadable,
@@ -569,7 +616,7 @@ class NumpyR2ETMethod:
         self.meta = model.meta if meta is None else meta
 
     @classmethod
-    def from_file(cls, path, dtype=np.float64, **kwargs) -> "NumpyR2ETMethod":
+    def from_file(cls, path, dtype=np.float32, **kwargs) -> "NumpyR2ETMethod":
         return cls(NumpyR2ET.load(path, dtype=dtype), **kwargs)
 
     def retarget(self, motion: Motion, character: Character) -> RetargetResult:
@@ -588,7 +635,7 @@ class NumpyR2ETMethod:
 _LOADED: dict[tuple[str, float, str], NumpyR2ET] = {}
 
 
-def load_cached(path, dtype=np.float64) -> NumpyR2ET:
+def load_cached(path, dtype=np.float32) -> NumpyR2ET:
     """The model of an .npz, loaded once per file version (shared by the variants)."""
     path = os.fspath(path)
     mtime = os.path.getmtime(path) if os.path.exists(path) else -1.0
@@ -611,7 +658,7 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
 variants of :func:`r2et_blender.core.methods._register_torch_methods`."""
 
 
-def register_numpy_methods(npz_path, dtype=np.float64, **method_kwargs) -> None:
+def register_numpy_methods(npz_path, dtype=np.float32, **method_kwargs) -> None:
     """Register ``r2et``, ``r2et_wo_gw`` and ``r2et_wo_w`` on the numpy backend with the weights
     of ``npz_path`` (read on first use, re-read when the file changes). Replaces any torch
     registration of the same names. ``method_kwargs`` go to every :class:`NumpyR2ETMethod`;

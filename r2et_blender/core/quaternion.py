@@ -249,21 +249,69 @@ def from_matrix(m) -> np.ndarray:
     return standardize(normalize(q))
 
 
-def orthonormalize(m) -> np.ndarray:
-    """Nearest rotation matrices (Frobenius norm) to ``(..., 3, 3)`` matrices, det = +1.
+_POLAR_STEPS = 3
+"""Newton steps of :func:`orthonormalize` before the SVD takes over (inputs a rotation times a
+scale need 1–2: the error squares every step)."""
 
-    Uses the SVD polar decomposition ``M = U S Vᵀ → U diag(1, 1, det(U Vᵀ)) Vᵀ``; this strips
-    scale and shear (e.g. from Blender object/bone matrices). A reflection is turned into the
-    closest proper rotation.
-    """
-    m = _float(m)
-    _check_matrix(m)
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), axis=-1)
+
+
+def _orthonormalize_svd(m: np.ndarray) -> np.ndarray:
     u, _, vt = np.linalg.svd(m)
     d = np.sign(np.linalg.det(u @ vt))
     d = np.where(d == 0, 1.0, d).astype(m.dtype)
     u = u.copy()
     u[..., :, 2] *= d[..., None]
     return u @ vt
+
+
+def orthonormalize(m) -> np.ndarray:
+    """Nearest rotation matrices (Frobenius norm) to ``(..., 3, 3)`` matrices, det = +1.
+
+    The orthogonal polar factor: ``M = U S Vᵀ → U diag(1, 1, det(U Vᵀ)) Vᵀ``; this strips scale
+    and shear (e.g. from Blender object/bone matrices). A reflection is turned into the closest
+    proper rotation.
+
+    Fast path for what Blender hands out (a rotation times a uniform scale, in float32): Newton's
+    polar iteration ``X ← (X + X⁻ᵀ)/2`` from ``M / det(M)^⅓`` (``X⁻ᵀ`` from cross products of the
+    columns) converges to the same polar factor, quadratically (the error squares every step), so
+    1–2 steps reach rounding; a matrix that has not converged to 1e-12 (float32: 1e-5) after
+    :data:`_POLAR_STEPS` steps (strong shear, non-uniform scale) or has det ≤ 0 goes through the
+    SVD.
+    """
+    m = _float(m)
+    _check_matrix(m)
+    shape = m.shape
+    flat = m.reshape(-1, 3, 3)
+    if flat.shape[0] == 0:
+        return m.copy()
+    # Rows of x are the columns of M (x = Mᵀ), so x⁻ᵀ's rows are cross products of x's rows.
+    x = np.swapaxes(flat, -1, -2)
+    det = np.einsum("ij,ij->i", x[:, 0], _cross_rows(x[:, 1], x[:, 2]))
+    good = det > _tiny(m.dtype)
+    x = x / np.cbrt(np.where(good, det, 1.0))[:, None, None]
+    eye = np.eye(3, dtype=m.dtype)
+    tol = 1e-12 if m.dtype == np.float64 else 1e-5
+    ok = np.zeros(len(x), dtype=bool)
+    for _ in range(_POLAR_STEPS if good.any() else 0):
+        c12 = _cross_rows(x[:, 1], x[:, 2])
+        det = np.einsum("ij,ij->i", x[:, 0], c12)
+        good &= det > _tiny(m.dtype)
+        inv_t = np.stack((c12, _cross_rows(x[:, 2], x[:, 0]), _cross_rows(x[:, 0], x[:, 1])), axis=1)
+        inv_t /= np.where(good, det, 1.0)[:, None, None]
+        x = np.where(good[:, None, None], 0.5 * (x + inv_t), x)
+        ok = good & (np.abs(x @ np.swapaxes(x, -1, -2) - eye).max(axis=(-2, -1)) < tol)
+        if ok.all():
+            break
+    out = np.swapaxes(x, -1, -2)
+    if not ok.all():
+        out = out.copy()
+        out[~ok] = _orthonormalize_svd(flat[~ok])
+    return out.reshape(shape)
 
 
 # ----------------------------------------------------------------------------- axis-angle

@@ -340,8 +340,9 @@ def tpose_vertices(rig: Rig, vertices: np.ndarray, weights: np.ndarray) -> np.nd
     out = np.zeros_like(vertices, dtype=np.float64)
     for j in np.flatnonzero(present & (weights.sum(axis=0) > 0)):
         b = rig.joint_bones[j]
-        moved = Q.rotate(rig.alignment[b], vertices - rig.rest_heads[b]) + rig.tpose_positions[j]
-        out += weights[:, j:j + 1] * moved
+        rows = np.flatnonzero(weights[:, j])  # a joint moves only the vertices it weighs
+        moved = Q.rotate(rig.alignment[b], vertices[rows] - rig.rest_heads[b]) + rig.tpose_positions[j]
+        out[rows] += weights[rows, j:j + 1] * moved
     return out
 
 
@@ -359,10 +360,9 @@ def merge_weights(rig: Rig, bone_weights: np.ndarray, deform: np.ndarray | None 
     w = np.asarray(bone_weights, dtype=np.float64)
     if deform is not None:
         w = w * np.asarray(deform, dtype=bool)[None, :]
-    out = np.zeros((w.shape[0], S.NUM_JOINTS))
-    for b in range(nb):
-        if w[:, b].any():
-            out[:, joint_of_bone[b]] += w[:, b]
+    onto = np.zeros((nb, S.NUM_JOINTS))
+    onto[np.arange(nb), joint_of_bone] = 1.0
+    out = w @ onto  # each bone's column summed onto its joint
     total = out.sum(axis=1, keepdims=True)
     np.divide(out, total, out=out, where=total > 0)
     return out.astype(np.float32)
