@@ -576,6 +576,10 @@ def test_attraction_routed_to_own_arm(train_chars):
         assert grads(routed["attract"], limb_params[limb]).abs().max() == 0
     gate = list(model.gate.parameters())
     assert torch.allclose(grads(routed["attract"], gate), 0.5 * grads(plain["attract"], gate), rtol=1e-4, atol=1e-8)
+    scaled = L.shape_terms(out, batch, train_chars, route=True, attract_to_arms=True, arm_factor=0.1, **kw)
+    g_s, g_p = grads(scaled["attract"], limb_params["left_arm"]), grads(plain["attract"], limb_params["left_arm"])
+    assert torch.allclose(g_s, 0.1 * g_p, rtol=1e-4, atol=1e-9)
+    assert torch.allclose(grads(scaled["attract"], gate), 0.5 * grads(plain["attract"], gate), rtol=1e-4, atol=1e-8)
     # the repulsive terms keep their routing
     for limb in LIMBS:
         for other in LIMBS:

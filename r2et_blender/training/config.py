@@ -64,8 +64,8 @@ class LossWeights:
     gate_shape: float = 0.5
     smooth: float = 0.0
     """This project's addition (0 = the reference): weight of :func:`.losses.smoothness_loss`
-    (the result's joint accelerations against Copy's), in stage 1 on the skeleton-aware output and
-    in stage 2 on the final output."""
+    (the result's joint accelerations against a reference's): in stage 1 the skeleton-aware
+    output against Copy, in stage 2 the final output against the frozen stage-1 output."""
 
 
 @dataclass
@@ -97,6 +97,9 @@ class TrainConfig:
     reference). It pulls w towards 0 on every frame while the repulsive terms push it up only on
     the few frames above a dead zone, and a sigmoid pushed far to 0 stops learning; with False
     the gate learns from the shape terms, L_adv, L_rot and L_reg only."""
+    attract_arm_factor: float = 1.0
+    """With ``attract_to_arms``: the scale of the attraction's gradient in the arm MLPs (the gate
+    keeps ``weights.gate_shape``)."""
     contact_threshold: float = 0.02
     """A's hand counts as touching A's body when one of its vertices is within this distance
     (metres) of, or inside, A's body."""

@@ -292,7 +292,7 @@ HAND_LIMB = {"left_hand": "left_arm", "right_hand": "right_arm"}
 def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead_zones=(3.0, 6.0, 10.0, 15.0),
                 scale: float = 1000.0, contact: dict[str, torch.Tensor] | None = None,
                 attract_truncation: float = 0.2, gate_factor: float = 0.5, route: bool = True,
-                attract_to_arms: bool = False) -> dict[str, torch.Tensor]:
+                attract_to_arms: bool = False, arm_factor: float = 1.0) -> dict[str, torch.Tensor]:
     """Stage-2 repulsive terms ``R_<limb>`` and the attractive term ``attract``.
 
     Geometry: B's mesh is skinned (LBS) with the final rotations on B's skeleton; the repulsive
@@ -308,9 +308,10 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
     gate's output enters every term through a ``gate_factor`` (0.5) gradient scale. Summing the
     terms with weight 1 therefore gives limb MLP ℓ exactly ∇R_ℓ and the gate exactly
     ``0.5 · ∇(Σ_ℓ R_ℓ + A)``, in one backward pass. ``attract_to_arms`` (this project's
-    addition; the reference routes the attraction to the gate only): each hand's attraction is
-    computed from its own arm's version, so that arm's MLP also learns to keep a touching hand on
-    the body instead of pushing it away with the rest of the arm. With ``route=False`` every term is computed
+    addition; the reference routes the attraction to the gate only): the arm MLPs also get the
+    attraction's gradient, scaled by ``arm_factor``, so they learn to keep a touching hand on the
+    body instead of pushing it away with the rest of the arm (each hand moves with its own arm
+    only, so each arm MLP sees its own hand's term). With ``route=False`` every term is computed
     from ``out.q`` with plain gradients (for tests and monitoring).
     """
     q_sem = out.q_sem.detach()
@@ -325,7 +326,13 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
             mask[others] = True
             qs = torch.where(mask[:, None], q_shape.detach(), q_shape)
             versions.append(blend(q_sem, qs, w, 1.0))
-        versions.append(blend(q_sem, q_shape.detach(), w, 1.0))
+        if attract_to_arms:  # the hands' version: the arms' residuals live (gradient × arm_factor)
+            arms = torch.zeros(skeleton.NUM_JOINTS, dtype=torch.bool, device=q_sem.device)
+            arms[[j for name in set(HAND_LIMB.values()) for j in skeleton.LIMB_JOINTS[name]]] = True
+            versions.append(blend(q_sem, torch.where(arms[:, None], _scale_grad(q_shape, arm_factor),
+                                                     q_shape.detach()), w, 1.0))
+        else:
+            versions.append(blend(q_sem, q_shape.detach(), w, 1.0))
         stacked = torch.stack(versions)                               # (5, B, T, 22, 4)
     else:
         stacked = out.q[None].expand(len(LIMBS) + 1, *out.q.shape)
@@ -369,9 +376,7 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
         for name, n in zip(hands, counts):
             if not n:
                 continue
-            # the hand's own arm version (its arm MLP learns from it) or the all-detached one
-            v = LIMBS.index(HAND_LIMB[name]) if (route and attract_to_arms) else k
-            xs.append(skin(ch.vertices, ch.weights, ch.tpose, rot[v, idx], pos[v, idx], vertex_indices=samples[name]))
+            xs.append(skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=samples[name]))
         x = torch.cat(xs, dim=-2)
         d_all = ch.sampler.outside(x, rot[k, idx], pos[k, idx], truncate=True)
         if attract_truncation < ch.sampler.truncation:

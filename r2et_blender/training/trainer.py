@@ -483,13 +483,14 @@ class Trainer:
             "adv": L.generator_loss(self.disc, L.motion_features(q, batch.gamma_B, batch.vel_B, batch.height_B)),
         }
         terms["ret"] = w.adv * terms["adv"] + w.cons * terms["cons"] + w.rot * terms["rot"] + w.reg * terms["reg"]
-        if w.smooth > 0:
-            terms["smooth"] = L.smoothness_loss(q, batch.q_A, batch.gamma_B, batch.height_B)
+        if w.smooth > 0:  # the jitter stage 2 adds to the frozen stage-1 result
+            terms["smooth"] = L.smoothness_loss(q, out.q_sem.detach(), batch.gamma_B, batch.height_B)
             terms["ret"] = terms["ret"] + w.smooth * terms["smooth"]
         contact = L.contact_masks(batch, self.characters, cfg.contact_threshold)
         shape = L.shape_terms(out, batch, self.characters, dead_zones=cfg.dead_zones, scale=cfg.penetration_scale,
                               contact=contact, attract_truncation=cfg.attract_truncation,
-                              gate_factor=w.gate_shape, route=route, attract_to_arms=cfg.attract_to_arms)
+                              gate_factor=w.gate_shape, route=route, attract_to_arms=cfg.attract_to_arms,
+                              arm_factor=cfg.attract_arm_factor)
         terms.update(shape)
         rep = sum(shape[f"R_{limb}"] for limb in LIMBS)
         terms["total"] = terms["ret"] + w.repulsive * rep + w.attractive * shape["attract"]
