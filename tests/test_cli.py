@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from test_file_formats import CLIP, FPS, error_lines, run_cli, save_character, stderr_lines, write_scene
@@ -315,3 +316,206 @@ def test_saved_and_edited_mapping_is_reused(tmp_path, bandai_clip, capsys):
     assert main(["retarget", "-s", str(clip), "-t", str(target), "-o", str(out), "--fps", "10",
                  "--source-mapping", str(saved), "-q"]) == 1
     assert "NoSuchBone" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------------------
+# R²ET balance: --weights / --backend / --strength / --balance
+
+
+LEFT_ARM = ("LeftShoulder", "LeftArm", "LeftForeArm")
+
+
+@pytest.fixture(scope="module")
+def balance_runs(inputs, random_r2et_npz, tmp_path_factory):
+    """The short clip onto the character with a random R²ET (numpy backend, ``--weights``), once
+    per balance setting; yields {name: output .blend}. The registry is restored afterwards."""
+    from r2et_blender.core import methods
+
+    d = tmp_path_factory.mktemp("cli_balance")
+    left = d / "left_shape.json"  # the left arm as Shape Only (one entry without "mode": fixed)
+    left.write_text(json.dumps({"LeftShoulder": {"mode": "fixed", "weight": 1.0}, "LeftArm": {"weight": 1.0},
+                                "LeftForeArm": {"mode": "fixed", "weight": 1.0, "gain": 0.3}}))
+    mixed = d / "mixed.json"
+    mixed.write_text(json.dumps({"strength": 0.5, "RightArm": {"mode": "learned", "gain": 2.0},
+                                 "LeftUpLeg": {"mode": "fixed", "weight": 0.25}}))
+    runs = {"learned": ["-m", "r2et"], "wo_gw": ["-m", "r2et_wo_gw"],
+            "semantics": ["--balance", "semantics"], "shape": ["--balance", "shape", "--strength", "0.4"],
+            "left": ["--balance", left], "mixed": ["--balance", mixed, "--strength", "0.6"]}
+    outs = {}
+    try:
+        for name, extra in runs.items():
+            outs[name] = d / f"{name}.blend"
+            code = run_cli("retarget", "-s", inputs.short, "-t", inputs.character, "-o", outs[name], "--fps", FPS,
+                           "--weights", random_r2et_npz, "-q", *extra)
+            assert code == 0, name
+        yield outs
+    finally:
+        methods.set_backend("auto")  # back to the bundled weights (none in the tests)
+
+
+def _read_result(path: Path) -> SimpleNamespace:
+    """The result in a written .blend: its F-curves, its stored balance settings, its cache;
+    checks that the keys are what those settings give."""
+    import bpy
+
+    from balance_checks import _curves
+    from r2et_blender.blender import balance
+
+    bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o.animation_data
+               and o.animation_data.action and balance.METHOD_KEY in o.animation_data.action)
+    action = obj.animation_data.action
+    stored = obj.bl_system_properties_get()[balance.PROP].to_dict()
+    cache = balance.load_cache(action)
+    r = SimpleNamespace(obj=obj, curves=_curves(action, obj), stored=stored, cache=cache,
+                        method=action[balance.METHOD_KEY])
+    _assert_keys_match_settings(r)  # while the file is open
+    r.obj = None
+    return r
+
+
+def _bone(data_path: str) -> str:
+    return data_path.split('"')[1] if data_path.startswith("pose.bones[") else ""
+
+
+def _differing(a: SimpleNamespace, b: SimpleNamespace, tol: float = 1e-5) -> set[str]:
+    """Bones (or "" for object channels) whose keys differ between two results."""
+    assert a.curves.keys() == b.curves.keys()
+    out = set()
+    for key, (fa, va) in a.curves.items():
+        fb, vb = b.curves[key]
+        assert np.allclose(fa, fb), key
+        if np.abs(va - vb).max() > tol:
+            out.add(_bone(key[0]))
+    return out
+
+
+def _limb_bones(r: SimpleNamespace, joints=None) -> set[str]:
+    from r2et_blender.blender import balance
+
+    return {r.cache.rig.mapping[j] for j in (joints or balance.BALANCE_JOINTS) if j in r.cache.rig.mapping}
+
+
+def _assert_keys_match_settings(r: SimpleNamespace) -> None:
+    """The keys are what the stored sliders give (re-blended with the core's own semantics:
+    learned t = k·gain·w, fixed t = weight, on the full rig): opening the .blend with the add-on
+    shows sliders that describe the keys."""
+    from balance_checks import _expected_keys
+    from r2et_blender.core import blend
+
+    modes = {j: ("learned", "fixed")[s["mode"]] for j, s in r.stored.items() if isinstance(s, dict)}
+    weights = {j: s["weight"] if modes[j] == "fixed" else s["gain"] for j, s in r.stored.items() if isinstance(s, dict)}
+    assert len(modes) == 10
+    rotations = blend.blend_numpy(r.cache.q_sem, r.cache.q_shape, r.cache.w, r.stored["strength"], weights, modes)
+    expected = _expected_keys(SimpleNamespace(__name__="r2et_blender"), r.obj, r.cache, rotations)
+    assert expected
+    for key, values in expected.items():
+        assert np.abs(r.curves[key][1] - values).max() < 1e-5, key
+
+
+def _joint_settings(r: SimpleNamespace, joint: str) -> tuple:
+    s = r.stored[joint]
+    return ("learned", "fixed")[s["mode"]], pytest.approx(s["gain"]), pytest.approx(s["weight"])
+
+
+def test_balance_semantics_is_r2et_without_shape_and_gate(balance_runs):
+    """Semantics Only (every shape joint fixed at w = 0) gives the keys of w/oGW (strength 0)."""
+    from r2et_blender.blender import balance
+
+    sem, wo_gw, learned = (_read_result(balance_runs[k]) for k in ("semantics", "wo_gw", "learned"))
+    assert sem.method == "r2et" and wo_gw.method == "r2et_wo_gw"
+    assert _differing(sem, wo_gw) == set()
+    assert _differing(sem, learned)  # the balance did something
+    for j in balance.BALANCE_JOINTS:
+        assert _joint_settings(sem, j) == ("fixed", 1.0, 0.0)
+    assert sem.stored["strength"] == pytest.approx(sem.cache.strength)  # no --strength: the run's k
+    # Without options a run stores its own blend too: w/oGW is learned at k = 0.
+    assert wo_gw.stored["strength"] == 0.0 and _joint_settings(wo_gw, "LeftArm") == ("learned", 1.0, 0.5)
+
+
+def test_balance_shape_differs_from_learned_in_the_limbs_only(balance_runs):
+    from r2et_blender.blender import balance
+
+    shape, learned = _read_result(balance_runs["shape"]), _read_result(balance_runs["learned"])
+    moved = _differing(shape, learned)
+    assert moved and moved <= _limb_bones(shape), moved
+    assert len(moved) >= 6  # most limb bones move (a random gate is not all 1)
+    for j in balance.BALANCE_JOINTS:
+        assert _joint_settings(shape, j) == ("fixed", 1.0, 1.0)
+        assert _joint_settings(learned, j) == ("learned", 1.0, 0.5)
+    assert shape.stored["strength"] == pytest.approx(0.4)  # stored; no effect on fixed joints
+    assert learned.stored["strength"] == pytest.approx(learned.cache.strength)
+
+
+def test_balance_json_applies(balance_runs):
+    """A JSON spec: the left arm as Shape Only equals the shape run there and learned elsewhere;
+    gains, fixed weights and a strength (--strength wins over the file's) reach the keys."""
+    left, shape, learned = (_read_result(balance_runs[k]) for k in ("left", "shape", "learned"))
+    left_arm = _limb_bones(left, LEFT_ARM)
+    assert len(left_arm) == 3
+    assert _differing(left, shape) & left_arm == set()
+    assert _differing(left, learned) == left_arm
+    assert [_joint_settings(left, j) for j in LEFT_ARM] == [("fixed", 1.0, 1.0), ("fixed", 1.0, 1.0),
+                                                            ("fixed", 0.3, 1.0)]
+    assert _joint_settings(left, "RightArm") == ("learned", 1.0, 0.5)
+
+    mixed = _read_result(balance_runs["mixed"])
+    assert mixed.stored["strength"] == pytest.approx(0.6)
+    assert _joint_settings(mixed, "RightArm") == ("learned", 2.0, 0.5)
+    assert _joint_settings(mixed, "LeftUpLeg") == ("fixed", 1.0, 0.25)
+    moved = _differing(mixed, learned)
+    assert moved and moved <= _limb_bones(mixed)
+
+
+def test_balance_errors_are_one_line_and_write_nothing(inputs, random_r2et_npz, tmp_path, capsys):
+    from r2et_blender import cli
+    from r2et_blender.core import methods
+
+    assert cli.BACKENDS == methods.BACKENDS
+    specs = tmp_path / "specs"
+    specs.mkdir()
+
+    def spec(name, text):
+        (specs / name).write_text(text)
+        return specs / name
+
+    out = tmp_path / "out"
+    base = ["-s", inputs.short, "-t", inputs.character, "-o", out / "r.blend", "--fps", FPS, "-q"]
+    w = ["--weights", random_r2et_npz]
+    cases = [
+        (["--strength", "0.5"], "no R²ET weights yet: using Copy"),  # auto without weights: Copy
+        (["--strength", "1.5", *w], "--strength must be between 0 and 1"),
+        (["--strength", "-0.1", *w], "--strength must be between 0 and 1"),
+        (["--strength", "abc", *w], "--strength must be a number"),
+        (["--balance", specs / "nowhere.json", *w], "no such file"),
+        (["--balance", spec("bad.json", "{not json"), *w], "not valid JSON"),
+        (["--balance", spec("list.json", "[1, 2]"), *w], "expected a JSON object"),
+        (["--balance", spec("head.json", '{"Head": {"mode": "fixed", "weight": 0}}'), *w], "unknown joint 'Head'"),
+        (["--balance", spec("mode.json", '{"LeftArm": {"mode": "shape"}}'), *w], "unknown mode"),
+        (["--balance", spec("gain.json", '{"LeftArm": {"gain": 3}}'), *w], "LeftArm gain must be between 0 and 2"),
+        (["--balance", spec("weight.json", '{"LeftArm": {"weight": "x"}}'), *w], "LeftArm weight must be a number"),
+        (["--balance", spec("key.json", '{"LeftArm": {"wieght": 1}}'), *w], "unknown setting(s) wieght"),
+        (["--balance", spec("k.json", '{"strength": 2}'), *w], "strength must be between 0 and 1"),
+        (["--balance", "semantics", "-m", "copy", *w], "needs R²ET: a Copy run"),
+        (["--weights", tmp_path / "missing.npz"], "No R²ET weights file"),
+        (["--weights", spec("w.txt", "")], "no R²ET weights file (.pt"),
+        (["--backend", "torch", *w], "runs on the numpy backend"),
+    ]
+    methods.set_backend("auto")  # no weights (none ship in the tests)
+    try:
+        for extra, words in cases:
+            code = run_cli("retarget", *base, *extra)
+            err = capsys.readouterr().err
+            assert code == 2, (extra, err)
+            _single_error(err, words)
+            assert not out.exists(), extra
+        # blender -c r2et: the same parser and checks.
+        from r2et_blender.blender import cli_command
+
+        assert cli_command.execute(["retarget", *map(str, base), "--balance", "shape", "-m", "copy"]) == 2
+        _single_error(capsys.readouterr().err, "needs R²ET")
+        assert cli_command.execute(["retarget", "--help"]) == 0
+        help_text = capsys.readouterr().out
+        assert "--balance" in help_text and "--strength" in help_text and "--weights" in help_text
+    finally:
+        methods.set_backend("auto")
