@@ -303,10 +303,10 @@ def _cpu() -> TrainConfig:
     return TrainConfig(
         preset="cpu",
         model=preset_config("cpu").to_dict(),
-        # 4800 + 3600 steps: ≈ 48 min with 2 threads on the idle machine, ≈ 70 min with 1 thread
+        # 4800 + 2400 steps: ≈ 40 min with 2 threads on the idle machine, ≈ 58 min with 1 thread
         # (see STEP_SECONDS): a ≥ 20 min margin on the 90-minute budget either way.
         stage1=StageConfig(epochs=16, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=11),
-        stage2=StageConfig(epochs=12, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=8),
+        stage2=StageConfig(epochs=8, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=6),
         # With 10 training characters the skeleton-aware module memorised them: on unseen ones its
         # semantic error was worse than Copy's (4.67 vs 3.71 ×1000), on seen ones better (2.53 vs 3.28).
         # Jitter alone (σ = 0.15) taught it large corrections for large differences and made the
@@ -319,7 +319,14 @@ def _cpu() -> TrainConfig:
         weights=LossWeights(smooth=1.0),
         # The first run's shape module (gate at 1) cut penetration by 76 % but moved touching hands
         # 37 % farther from the body: let the arm MLPs see the attraction as well.
+        # With the full attraction gradient the arms pulled the hands into the body (contact −56 %,
+        # penetration +50 % after one epoch); 0.3 of it, and arm dead zones at 0 so that any arm
+        # penetration is pushed back while the hands are pulled to the surface.
         attract_to_arms=True,
+        attract_arm_factor=0.3,
+        dead_zones=(0.0, 0.0, 10.0, 15.0),
+        # The reference's L_cons pulled the gate to 0 on every frame and it never reopened (first run).
+        gate_cons=False,
         posture_jitter_deg=12.0,
     )
 
