@@ -633,3 +633,15 @@ def test_skeleton_mix_blends_training_skeletons(motions, train_chars):
     for g in (b.gamma_A, b.gamma_B):                                        # blends stay inside the cast's range
         assert bool(((g >= lo) & (g <= hi)).all())
     assert torch.allclose(b.height_A, torch.as_tensor([float(skeleton.height(g.numpy().astype(np.float64))) for g in b.gamma_A]), atol=1e-4)
+
+
+def test_two_sided_attraction_also_pulls_sunken_hands_out(train_chars):
+    q = pushed_pose()
+    batch = manual_batch(train_chars, q, [0], [0])
+    contact = L.contact_masks(batch, train_chars, threshold=0.02)
+    wide = manual_batch(train_chars, q, [0], [1])  # a broader B: some hand vertices sink into its body
+    one = L.shape_terms(FakeOut(q), wide, train_chars, contact=contact, route=False)
+    two = L.shape_terms(FakeOut(q), wide, train_chars, contact=contact, route=False, two_sided=True)
+    assert float(two["attract"]) > float(one["attract"]) > 0
+    for limb in LIMBS:  # the repulsive terms do not change
+        assert float(two[f"R_{limb}"]) == float(one[f"R_{limb}"])

@@ -100,6 +100,9 @@ class TrainConfig:
     attract_arm_factor: float = 1.0
     """With ``attract_to_arms``: the scale of the attraction's gradient in the arm MLPs (the gate
     keeps ``weights.gate_shape``)."""
+    attract_two_sided: bool = False
+    """The attraction also counts the hand vertices' inside distance (see
+    :func:`.losses.shape_terms`); False = the reference's outside distance only."""
     contact_threshold: float = 0.02
     """A's hand counts as touching A's body when one of its vertices is within this distance
     (metres) of, or inside, A's body."""

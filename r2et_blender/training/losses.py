@@ -292,7 +292,8 @@ HAND_LIMB = {"left_hand": "left_arm", "right_hand": "right_arm"}
 def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead_zones=(3.0, 6.0, 10.0, 15.0),
                 scale: float = 1000.0, contact: dict[str, torch.Tensor] | None = None,
                 attract_truncation: float = 0.2, gate_factor: float = 0.5, route: bool = True,
-                attract_to_arms: bool = False, arm_factor: float = 1.0) -> dict[str, torch.Tensor]:
+                attract_to_arms: bool = False, arm_factor: float = 1.0,
+                two_sided: bool = False) -> dict[str, torch.Tensor]:
     """Stage-2 repulsive terms ``R_<limb>`` and the attractive term ``attract``.
 
     Geometry: B's mesh is skinned (LBS) with the final rotations on B's skeleton; the repulsive
@@ -311,7 +312,9 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
     addition; the reference routes the attraction to the gate only): the arm MLPs also get the
     attraction's gradient, scaled by ``arm_factor``, so they learn to keep a touching hand on the
     body instead of pushing it away with the rest of the arm (each hand moves with its own arm
-    only, so each arm MLP sees its own hand's term). With ``route=False`` every term is computed
+    only, so each arm MLP sees its own hand's term). ``two_sided`` (also this project's): the
+    attraction adds the hand vertices' inside distance, pulling a touching hand to the surface
+    from inside too instead of letting it sink in. With ``route=False`` every term is computed
     from ``out.q`` with plain gradients (for tests and monitoring).
     """
     q_sem = out.q_sem.detach()
@@ -381,6 +384,8 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
         d_all = ch.sampler.outside(x, rot[k, idx], pos[k, idx], truncate=True)
         if attract_truncation < ch.sampler.truncation:
             d_all = torch.where(d_all < attract_truncation, d_all, torch.zeros_like(d_all))
+        if two_sided:  # to the surface from inside as well: a touching hand rests on the body
+            d_all = d_all + ch.sampler.inside(x, rot[k, idx], pos[k, idx])
         for n, m, d in zip(counts, masks, torch.split(d_all, counts, dim=-1)):
             if n:
                 per_frame = d.mean(-1) * scale / hb * m
