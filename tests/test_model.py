@@ -438,21 +438,9 @@ def synthetic_motion(t: int = 40, seed: int = 0) -> Motion:
 
 
 def synthetic_character(with_mesh: bool = True, seed: int = 0) -> Character:
-    offsets = tpose_offsets(1.2, arm=0.9)
-    if not with_mesh:
-        return Character(name="bare", offsets=offsets, present=np.ones(J, bool))
-    rng = np.random.default_rng(seed)
-    pos = np.cumsum(np.zeros((J, 3)), 0)
-    for j in range(J):
-        p = S.PARENTS[j]
-        pos[j] = offsets[j] + (pos[p] if p >= 0 else 0)
-    joint = np.repeat(np.arange(J), 30)
-    verts = (pos[joint] + rng.normal(scale=0.05, size=(len(joint), 3))).astype(np.float32)
-    weights = np.zeros((len(joint), J), np.float32)
-    weights[np.arange(len(joint)), joint] = 1.0
-    faces = np.arange(len(joint) - len(joint) % 3, dtype=np.int32).reshape(-1, 3)
-    return Character(name="blob", offsets=offsets, present=np.ones(J, bool), vertices=verts, faces=faces,
-                     weights=weights)
+    from test_numpy_model import synthetic_character as blob  # the one synthetic body of the model tests
+
+    return blob(with_mesh, seed)
 
 
 def test_method_retarget(body_module):

@@ -90,14 +90,20 @@ def reblend(info: Mapping[str, Any] | RetargetResult, strength: float | None = N
             joint_modes=None) -> np.ndarray:
     """New final rotations (T, 22, 4) from an R²ET result's cached intermediates (its ``info``),
     without torch. ``strength`` defaults to the one the result was made with."""
+    q_sem, q_shape, w, k = _intermediates(info, strength)
+    return blend_numpy(q_sem, q_shape, w, k, joint_weights, joint_modes)
+
+
+def _intermediates(info, strength):
+    """(q_sem, q_shape, w, strength) of an R²ET result or its ``info``; ``strength`` None = the
+    run's own."""
     if isinstance(info, RetargetResult):
         info = info.info
     try:
         q_sem, q_shape, w = info["q_sem"], info["q_shape"], info["w"]
     except KeyError:
         raise R2ETError("this result holds no R²ET intermediates to re-blend") from None
-    k = info.get("strength", 0.8) if strength is None else strength
-    return blend_numpy(q_sem, q_shape, w, k, joint_weights, joint_modes)
+    return q_sem, q_shape, w, (info.get("strength", 0.8) if strength is None else strength)
 
 
 # ============================================================================ per-frame settings
@@ -173,13 +179,7 @@ def blend_numpy_per_frame(q_sem, q_shape, w, strength=0.8, joint_weights=None, j
 def reblend_per_frame(info: Mapping[str, Any] | RetargetResult, strength=None, joint_weights=None,
                       joint_modes=None) -> np.ndarray:
     """:func:`reblend` with settings that may change per frame (see :func:`per_frame_coefficients`)."""
-    if isinstance(info, RetargetResult):
-        info = info.info
-    try:
-        q_sem, q_shape, w = info["q_sem"], info["q_shape"], info["w"]
-    except KeyError:
-        raise R2ETError("this result holds no R²ET intermediates to re-blend") from None
-    k = info.get("strength", 0.8) if strength is None else strength
+    q_sem, q_shape, w, k = _intermediates(info, strength)
     return blend_numpy_per_frame(q_sem, q_shape, w, k, joint_weights, joint_modes)
 
 

@@ -695,10 +695,10 @@ class R2ET(nn.Module):
 # ============================================================================ retargeting method
 
 
-from .r2et_inference import DEFAULT_SMOOTHING_S, character_shape  # noqa: E402,F401  (re-exported)
+from .r2et_inference import DEFAULT_SMOOTHING_S, InferenceSettings, character_shape  # noqa: E402,F401  (re-exported)
 
 
-class R2ETMethod:
+class R2ETMethod(InferenceSettings):
     """R²ET behind the :class:`~r2et_blender.core.methods.RetargetMethod` interface.
 
     Inference runs in eval mode under ``torch.no_grad`` on all frames, in chunks of
@@ -722,14 +722,8 @@ class R2ETMethod:
                  source_shape=None, chunk_frames: int = 2048, meta: dict | None = None,
                  smoothing_s: float = DEFAULT_SMOOTHING_S):
         self.model = model
-        self.strength = float(model.config.strength if strength is None else strength)
-        self.joint_weights = joint_weights
-        self.joint_modes = joint_modes
-        blend_coefficients(joint_weights, joint_modes)  # validate early
-        self.source_shape = source_shape
-        self.chunk_frames = int(chunk_frames)
-        self.smoothing_s = float(smoothing_s)
-        self.meta = meta or {}
+        self._set_inference(model.config.strength if strength is None else strength, joint_weights, joint_modes,
+                            source_shape, chunk_frames, smoothing_s, meta or {})
 
     @classmethod
     def from_file(cls, path, **kwargs) -> "R2ETMethod":

@@ -124,12 +124,9 @@ def _check_state(path: Path, model: R2ET, state: dict) -> None:
     wrong = sorted(k for k in set(expected) & set(state)
                    if not torch.is_tensor(state[k]) or tuple(state[k].shape) != tuple(expected[k].shape))
     if missing or unexpected or wrong:
-        parts = []
-        for label, keys in (("missing", missing), ("unexpected", unexpected), ("wrong shape", wrong)):
-            if keys:
-                more = f" (+{len(keys) - 3} more)" if len(keys) > 3 else ""
-                parts.append(f"{label}: {', '.join(keys[:3])}{more}")
-        raise R2ETError(f"{path.name}: its weights do not match its config ({'; '.join(parts)})")
+        from .numpy_model import weights_mismatch
+
+        raise R2ETError(weights_mismatch(path.name, missing, unexpected, wrong))
 
 
 def export_numpy(path_npz, model: R2ET, normalization: Normalization | None = None,

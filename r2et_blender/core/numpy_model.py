@@ -40,7 +40,7 @@ import numpy as np
 from . import skeleton
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
-from .r2et_inference import DEFAULT_SMOOTHING_S
+from .r2et_inference import DEFAULT_SMOOTHING_S, InferenceSettings
 from .types import Character, Motion, RetargetResult
 
 __all__ = [
@@ -554,6 +554,17 @@ class NumpyR2ET:
     __call__ = forward
 
 
+def weights_mismatch(name: str, missing, unexpected, wrong) -> str:
+    """The one-line error for a weights file whose arrays do not fit its config (up to three
+    names per kind); shared with the torch loader (:mod:`.model_io`)."""
+    parts = []
+    for label, keys in (("missing", missing), ("unexpected", unexpected), ("wrong shape", wrong)):
+        if keys:
+            more = f" (+{len(keys) - 3} more)" if len(keys) > 3 else ""
+            parts.append(f"{label}: {', '.join(keys[:3])}{more}")
+    return f"{name}: its weights do not match its config ({'; '.join(parts)})"
+
+
 def _validate(name: str, config: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
               normalization: Mapping[str, np.ndarray]) -> None:
     expected = _expected_shapes(config)
@@ -561,12 +572,7 @@ def _validate(name: str, config: Mapping[str, Any], arrays: Mapping[str, np.ndar
     unexpected = sorted(set(arrays) - set(expected))
     wrong = sorted(k for k in set(expected) & set(arrays) if tuple(arrays[k].shape) != expected[k])
     if missing or unexpected or wrong:
-        parts = []
-        for label, keys in (("missing", missing), ("unexpected", unexpected), ("wrong shape", wrong)):
-            if keys:
-                more = f" (+{len(keys) - 3} more)" if len(keys) > 3 else ""
-                parts.append(f"{label}: {', '.join(keys[:3])}{more}")
-        raise R2ETError(f"{name}: its weights do not match its config ({'; '.join(parts)})")
+        raise R2ETError(weights_mismatch(name, missing, unexpected, wrong))
     nmissing = [k for k in _NORM_KEYS if k not in normalization]
     if nmissing:
         raise R2ETError(f"{name} has invalid normalisation statistics: lacks "
@@ -588,7 +594,7 @@ def _validate(name: str, config: Mapping[str, Any], arrays: Mapping[str, np.ndar
 from .r2et_inference import character_shape  # noqa: E402,F401  (re-exported)
 
 
-class NumpyR2ETMethod:
+class NumpyR2ETMethod(InferenceSettings):
     """R²ET behind the :class:`~r2et_blender.core.methods.RetargetMethod` interface, torch-free.
 
     Same behaviour and ``info`` as :class:`r2et_blender.core.model.R2ETMethod`: φ_B from the
@@ -606,14 +612,8 @@ class NumpyR2ETMethod:
                  source_shape=None, chunk_frames: int = 1024, meta: dict | None = None,
                  smoothing_s: float = DEFAULT_SMOOTHING_S):
         self.model = model
-        self.strength = float(model.strength if strength is None else strength)
-        self.joint_weights = joint_weights
-        self.joint_modes = joint_modes
-        blend_coefficients(joint_weights, joint_modes)  # validate early
-        self.source_shape = source_shape
-        self.chunk_frames = int(chunk_frames)
-        self.smoothing_s = float(smoothing_s)
-        self.meta = model.meta if meta is None else meta
+        self._set_inference(model.strength if strength is None else strength, joint_weights, joint_modes,
+                            source_shape, chunk_frames, smoothing_s, model.meta if meta is None else meta)
 
     @classmethod
     def from_file(cls, path, dtype=np.float32, **kwargs) -> "NumpyR2ETMethod":

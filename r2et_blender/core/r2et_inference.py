@@ -12,7 +12,7 @@ import numpy as np
 
 from . import quaternion as Q
 from . import skeleton, temporal
-from .blend import blend_numpy
+from .blend import blend_coefficients, blend_numpy
 from .root_motion import facing_relative, with_facing
 from .types import Character, Motion, RetargetResult
 
@@ -22,6 +22,23 @@ DEFAULT_SMOOTHING_S = 0.05
 (:func:`smooth_residuals`; 1.5 frames at 30 fps); 0 turns it off."""
 Forward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 """(q (1,T,22,4), γ_A, γ_B, φ_A, φ_B as (1,22,3) float32) → (q_sem, q_shape, w) of that chunk."""
+
+
+class InferenceSettings:
+    """What both R²ET methods hold besides their networks: the blend (strength k, per-joint user
+    weights and modes), φ_A for motions without a performer body, the chunk size and the
+    residual smoothing (seconds)."""
+
+    def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
+                       smoothing_s: float, meta: dict) -> None:
+        self.strength = float(strength)
+        self.joint_weights = joint_weights
+        self.joint_modes = joint_modes
+        blend_coefficients(joint_weights, joint_modes)  # validate early
+        self.source_shape = source_shape
+        self.chunk_frames = int(chunk_frames)
+        self.smoothing_s = float(smoothing_s)
+        self.meta = meta
 
 
 def character_shape(character: Character) -> np.ndarray:
