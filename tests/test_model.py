@@ -162,6 +162,28 @@ def test_untrained_shape_module_is_identity():
     assert torch.allclose(out.dq_g, identity_like(out.dq_g), atol=1e-6)
 
 
+def test_untrained_identity_residual_skeleton_module_is_the_copy():
+    """``skeleton_residual="identity"``: an untrained ΔF_s leaves every joint
+    as the Copy, whatever the statistics; the reference's data-mean de-standardisation does not."""
+    q, ga, gb, pa, pb = batch_inputs(2, 4)
+    for residual, is_copy in (("identity", True), ("data_mean", False)):
+        cfg = preset_config("cpu")
+        cfg.skeleton_residual = residual
+        torch.manual_seed(0)
+        model = R2ET(cfg, nontrivial_normalization(3)).eval()
+        with torch.no_grad():
+            out = model(q, ga, gb, pa, pb)
+        same = torch.allclose(abs_dot(out.q_sem, q), torch.ones(q.shape[:-1]), atol=1e-6)
+        assert same == is_copy, residual
+    assert preset_config("paper").skeleton_residual == "data_mean"
+    with pytest.raises(R2ETError, match="skeleton_residual"):
+        R2ETConfig(skeleton_residual="sideways")
+
+
+def abs_dot(a, b):
+    return (a * b).sum(-1).abs()
+
+
 def test_semantic_result_is_detached_for_shape_and_gate():
     model = make_model().train()
     q, ga, gb, pa, pb = batch_inputs(2, 6)
@@ -180,6 +202,7 @@ def test_semantic_result_is_detached_for_shape_and_gate():
 
 def test_residuals_composed_on_the_right():
     model = make_model(norm=Normalization()).eval()  # mean 0, std 1: Δq = normalize(raw)
+    model.config.skeleton_residual = "data_mean"    # (about the identity it would be raw + 1)
     rng = np.random.default_rng(5)
     b, t = 2, 3
     q, ga, gb, pa, pb = batch_inputs(b, t)

@@ -365,6 +365,8 @@ def test_bad_files_raise_one_line_errors(cpu_model, tmp_path):
             {k: v for k, v in cfg.items() if k != "q_heads"}))): "q_heads is missing",
         _rewrite(good, tmp_path / "type.npz", __config__=np.array(json.dumps(
             {**cfg, "q_width": "wide"}))): "q_width",
+        _rewrite(good, tmp_path / "residual.npz", __config__=np.array(json.dumps(
+            {**cfg, "skeleton_residual": "sideways"}))): "skeleton_residual",
         _rewrite(good, tmp_path / "paper.npz", __config__=np.array(json.dumps(
             preset_config("paper").to_dict()))): "do not match its config",
         _rewrite(good, tmp_path / "drop.npz", drop=(name,)): f"missing: {name}",
@@ -461,3 +463,37 @@ def test_numpy_backend_never_imports_torch(cpu_model, tmp_path):
     control = run(script.replace("import r2et_blender.core.numpy_model as nm",
                                  "import r2et_blender.core.model_io"))
     assert control.returncode != 0 and "blocked" in control.stderr, control.stdout + control.stderr
+
+
+def test_files_without_the_residual_field_use_the_reference_de_standardisation(tmp_path):
+    """Weights written before ``skeleton_residual`` existed were trained with the data-mean
+    de-standardisation: loading them without the field must reproduce that forward pass."""
+    cfg = preset_config("cpu")
+    cfg.skeleton_residual = "data_mean"
+    torch.manual_seed(4)
+    model = R2ET(cfg, real_normalization(1)).eval()
+    good = export_numpy(tmp_path / "m.npz", model)
+    data = json.loads(str(np.load(good)["__config__"]))
+    data.pop("skeleton_residual")
+    old = _rewrite(good, tmp_path / "old.npz", __config__=np.array(json.dumps(data)))
+    args = inputs(np.random.default_rng(6), 1, 3)
+    net = NumpyR2ET.load(old)
+    assert net.config["skeleton_residual"] == "data_mean"
+    assert max(max_diff(torch_forward(model, args), net.forward(*args)).values()) < TOL
+
+
+def test_identity_residual_matches_torch(tmp_path):
+    cfg = preset_config("cpu")
+    cfg.skeleton_residual = "identity"
+    torch.manual_seed(2)
+    model = R2ET(cfg, real_normalization(1))
+    g = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.05)
+    model.eval()
+    net = NumpyR2ET.load(export_numpy(tmp_path / "identity.npz", model))
+    assert net.config["skeleton_residual"] == "identity"
+    args = inputs(np.random.default_rng(8), 2, 3)
+    diffs = max_diff(torch_forward(model, args), net.forward(*args))
+    assert max(diffs.values()) < TOL, diffs

@@ -645,3 +645,26 @@ def test_two_sided_attraction_also_pulls_sunken_hands_out(train_chars):
     assert float(two["attract"]) > float(one["attract"]) > 0
     for limb in LIMBS:  # the repulsive terms do not change
         assert float(two[f"R_{limb}"]) == float(one[f"R_{limb}"])
+
+
+def test_nearest_attraction_is_smallest_when_the_hand_rests_on_the_body(train_chars):
+    """The mean over the hand's vertices keeps falling as a touching hand sinks into the belly;
+    the nearest vertex's distance (two-sided) is smallest with the hand on the surface."""
+    tpose = kinematics.rest_positions(train_chars[0].offsets.numpy().astype(np.float64))
+    contact = {k: torch.ones(1, 2, dtype=torch.bool) for k in ("left_hand", "right_hand")}
+
+    def attract(depth, **kw):
+        q = identity((1, 2, 22))
+        belly = tpose[2] + [0.0, 0.0, 0.07 - depth]
+        for side, (arm, fore) in ((1, (15, 16)), (-1, (19, 20))):
+            q[0, :, arm], q[0, :, fore] = reach(tpose, side, belly + [0.08 * side, 0.0, 0.0])
+        b = manual_batch(train_chars, q, [0], [0])
+        return float(L.shape_terms(FakeOut(q), b, train_chars, contact=contact, route=False, **kw)["attract"])
+
+    depths = (-0.06, 0.0, 0.06)  # 6 cm off the belly, on it, 6 cm into it
+    mean = [attract(d) for d in depths]
+    assert mean[0] > mean[1] > mean[2] > 0
+    near = [attract(d, nearest=True, two_sided=True) for d in depths]
+    assert near[1] < near[0] and near[1] < near[2]
+    one_sided = [attract(d, nearest=True) for d in depths]
+    assert one_sided[0] > 0 and one_sided[1] == one_sided[2] == 0.0

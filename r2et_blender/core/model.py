@@ -76,6 +76,10 @@ right leg): (14, 15, 16, 18, 19, 20, 6, 7, 10, 11)."""
 # ============================================================================ configuration
 
 
+SKELETON_RESIDUALS = ("data_mean", "identity")
+"""Values of :attr:`R2ETConfig.skeleton_residual`."""
+
+
 @dataclass
 class R2ETConfig:
     """Sizes of the networks. The defaults are the reference sizes (the ``paper`` preset).
@@ -99,6 +103,13 @@ class R2ETConfig:
     skel_layers: int = 1
     # ΔF_s, per-joint decoder (input width = q_width + 2·skel_width)
     decoder_hidden: tuple[int, ...] = (128,)
+    skeleton_residual: str = "data_mean"
+    """How ΔF_s's raw output becomes Δq_s: ``data_mean`` (the reference) de-standardises with
+    the data's per-joint quaternion mean and std, so the shared per-joint decoder must produce a
+    different large constant for every joint just to output the identity (the Copy) and it starts
+    far from it; ``identity`` (this project's) de-standardises about the identity,
+    ``Δq_s = normalise(raw · std_j + (1, 0, 0, 0))``, and the decoder's last layer starts at
+    zero, so an untrained module is exactly the Copy and learns residuals around it."""
     dropout: float = 0.2
     """Dropout of ΔF_s (attention output and MLPs of the transformer blocks)."""
     # ΔF_g: one MLP per limb, 220 → shape_hidden → 4·n
@@ -145,6 +156,8 @@ class R2ETConfig:
         for name in ("dropout", "shape_dropout", "gate_dropout"):
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise R2ETError(f"R²ET config: {name} must lie in [0, 1)")
+        if self.skeleton_residual not in SKELETON_RESIDUALS:
+            raise R2ETError(f"R²ET config: skeleton_residual must be one of {', '.join(SKELETON_RESIDUALS)}")
         if not 0.0 <= float(self.gate_ones_prob) <= 1.0:
             raise R2ETError("R²ET config: gate_ones_prob must lie in [0, 1]")
         if self.disc_output_length(self.window) < 1:
@@ -219,6 +232,11 @@ PRESETS: dict[str, R2ETConfig] = {
         decoder_hidden=(128,),
         shape_hidden=(128, 128),
         gate_hidden=(256, 256, 128),
+        # No dropout in the limb MLPs: per-frame dropout makes their residuals flicker from frame to
+        # frame, which the smoothness term (training config) then answers by shrinking them.
+        # (skeleton_residual="identity" fitted the training pairs better, −11 % against Copy instead
+        # of −7 %, but was worse than Copy on the validation split, +8 % instead of −3 %.)
+        shape_dropout=0.0,
     ),
 }
 
@@ -431,6 +449,10 @@ class SkeletonAwareModule(nn.Module):
         self.embed_scale = math.sqrt(width)
         self.register_buffer("positional", sinusoidal_encoding(NUM_JOINTS, width), persistent=False)
         self.decoder = mlp((width, *c.decoder_hidden, 4), 0.0)
+        if c.skeleton_residual == "identity":  # raw 0 = the identity residual: start at the Copy
+            with torch.no_grad():
+                self.decoder[-1].weight.zero_()
+                self.decoder[-1].bias.zero_()
 
     def forward(self, q: torch.Tensor, gamma_a: torch.Tensor, gamma_b: torch.Tensor) -> torch.Tensor:
         b, t, j, _ = q.shape
@@ -659,7 +681,11 @@ class R2ET(nn.Module):
 
         # ΔF_s
         raw_s = self.skeleton_module(norm.standardize_q(q_A), g_a, g_b)
-        dq_s = quat_normalize(norm.destandardize_q(raw_s))
+        if self.config.skeleton_residual == "identity":
+            ident = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=raw_s.dtype, device=raw_s.device)
+            dq_s = quat_normalize(raw_s * norm.q_std + ident)
+        else:
+            dq_s = quat_normalize(norm.destandardize_q(raw_s))
         q_sem = quat_mul(q_A, dq_s)
 
         # ΔF_g and F_w see a detached q^γ: stage 2 never updates ΔF_s.

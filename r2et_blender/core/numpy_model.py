@@ -65,6 +65,7 @@ _NORM_KEYS = {"q_mean": (NUM_JOINTS, 4), "q_std": (NUM_JOINTS, 4), "offset_mean"
               "offset_std": (NUM_JOINTS, 3), "phi_mean": (NUM_JOINTS, 3)}
 _LN_EPS = 1e-5  # torch.nn.LayerNorm default
 _QNORM_EPS = 1e-12  # torch_ops.qnormalize
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 # Config fields the forward pass needs (all written by R2ETConfig.to_dict()).
 _INT_FIELDS = ("q_token", "q_width", "q_heads", "q_mlp", "q_layers",
@@ -310,6 +311,10 @@ def _read_config(name: str, raw: Any) -> dict[str, Any]:
         if not ok:
             raise R2ETError(f"{name} has an invalid config: field {key} = {data[key]!r}")
         cfg[key] = v
+    residual = cfg.get("skeleton_residual", "data_mean")  # absent in files written before the field
+    if residual not in ("data_mean", "identity"):
+        raise R2ETError(f"{name} has an invalid config: skeleton_residual = {residual!r}")
+    cfg["skeleton_residual"] = residual
     for what in ("q", "skel"):
         heads = cfg[f"{what}_heads"]
         if cfg[f"{what}_token"] % heads or cfg[f"{what}_width"] % heads:
@@ -525,7 +530,8 @@ class NumpyR2ET:
 
         # ΔF_s
         raw_s = self.skeleton_module(self.standardize_q(q_A), g_a, g_b)
-        dq_s = qnormalize(raw_s * self._q_std + self._q_mean)
+        origin = self._q_mean if self.config.get("skeleton_residual", "data_mean") == "data_mean" else _IDENTITY
+        dq_s = qnormalize(raw_s * self._q_std + origin.astype(raw_s.dtype))
         q_sem = qmul(q_A, dq_s)
         q_in = self.standardize_q(q_sem)
 

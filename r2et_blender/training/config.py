@@ -103,6 +103,10 @@ class TrainConfig:
     attract_two_sided: bool = False
     """The attraction also counts the hand vertices' inside distance (see
     :func:`.losses.shape_terms`); False = the reference's outside distance only."""
+    attract_nearest: bool = False
+    """The attraction measures each hand's nearest vertex (signed distance to the body) instead
+    of the mean over its vertices (see :func:`.losses.shape_terms`); False = the reference's mean,
+    which rewards burying a touching hand."""
     contact_threshold: float = 0.02
     """A's hand counts as touching A's body when one of its vertices is within this distance
     (metres) of, or inside, A's body."""
@@ -319,14 +323,21 @@ def _cpu() -> TrainConfig:
         skeleton_jitter=0.04,
         # The per-frame residuals made the output jitter (3-7× Copy's joint acceleration on unseen
         # characters); penalise the result's acceleration against Copy's (losses.smoothness_loss).
-        weights=LossWeights(smooth=1.0),
+        # L_sem × 1000 instead of 100: the semantic error is what stage 1 is for, and at 100 the
+        # constant adversarial term dominated the gradient (v5: −2 % on validation, −7 % on training pairs).
+        weights=LossWeights(sem=1000.0, smooth=1.0),
         # The first run's shape module (gate at 1) cut penetration by 76 % but moved touching hands
         # 37 % farther from the body: let the arm MLPs see the attraction as well.
         # With the full attraction gradient the arms pulled the hands into the body (contact −56 %,
         # penetration +50 % after one epoch); 0.3 of it, and arm dead zones at 0 so that any arm
         # penetration is pushed back while the hands are pulled to the surface.
+        # Later: the mean over the hand's vertices rewards burying a touching hand (it is smallest
+        # with the whole hand inside); the nearest vertex's signed distance, both sides, is
+        # smallest with the hand resting on the body, so the arms get the full gradient again.
         attract_to_arms=True,
-        attract_arm_factor=0.3,
+        attract_arm_factor=1.0,
+        attract_nearest=True,
+        attract_two_sided=True,
         dead_zones=(0.0, 0.0, 10.0, 15.0),
         # The reference's L_cons pulled the gate to 0 on every frame and it never reopened (first run).
         gate_cons=False,

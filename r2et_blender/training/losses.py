@@ -293,7 +293,7 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
                 scale: float = 1000.0, contact: dict[str, torch.Tensor] | None = None,
                 attract_truncation: float = 0.2, gate_factor: float = 0.5, route: bool = True,
                 attract_to_arms: bool = False, arm_factor: float = 1.0,
-                two_sided: bool = False) -> dict[str, torch.Tensor]:
+                two_sided: bool = False, nearest: bool = False) -> dict[str, torch.Tensor]:
     """Stage-2 repulsive terms ``R_<limb>`` and the attractive term ``attract``.
 
     Geometry: B's mesh is skinned (LBS) with the final rotations on B's skeleton; the repulsive
@@ -314,8 +314,14 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
     body instead of pushing it away with the rest of the arm (each hand moves with its own arm
     only, so each arm MLP sees its own hand's term). ``two_sided`` (also this project's): the
     attraction adds the hand vertices' inside distance, pulling a touching hand to the surface
-    from inside too instead of letting it sink in. With ``route=False`` every term is computed
-    from ``out.q`` with plain gradients (for tests and monitoring).
+    from inside too instead of letting it sink in. ``nearest`` (this project's): per frame the
+    attraction is the signed distance of the hand's NEAREST sampled vertex to the body (outside
+    minus inside distance; its positive part, or with ``two_sided`` its magnitude; 0 when it is
+    beyond the truncation) instead of the mean over the hand's vertices. The mean is smallest
+    when the whole hand is buried, so it rewards sinking a touching hand into the body; the
+    nearest vertex is what "touching" means (the benchmark's contact distance is the same
+    minimum), and the repulsive term keeps the rest of the hand out. With ``route=False`` every
+    term is computed from ``out.q`` with plain gradients (for tests and monitoring).
     """
     q_sem = out.q_sem.detach()
     q_shape = out.q_shape
@@ -381,6 +387,19 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
                 continue
             xs.append(skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=samples[name]))
         x = torch.cat(xs, dim=-2)
+        if nearest:
+            trunc = min(attract_truncation, ch.sampler.truncation)
+            signed = (ch.sampler.outside(x, rot[k, idx], pos[k, idx], truncate=False)
+                      - ch.sampler.inside(x, rot[k, idx], pos[k, idx]))
+            parts = iter(torch.split(signed, [c for c in counts if c], dim=-1))
+            for n, m in zip(counts, masks):
+                if not n:
+                    continue
+                near = next(parts).min(-1).values                         # (n, T) metres
+                gap = near.abs() if two_sided else F.relu(near)
+                gap = torch.where(near < trunc, gap, torch.zeros_like(gap))
+                attract = attract + 0.5 * (gap * scale / hb * m).mean(-1).sum()
+            continue
         d_all = ch.sampler.outside(x, rot[k, idx], pos[k, idx], truncate=True)
         if attract_truncation < ch.sampler.truncation:
             d_all = torch.where(d_all < attract_truncation, d_all, torch.zeros_like(d_all))

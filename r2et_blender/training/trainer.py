@@ -490,7 +490,8 @@ class Trainer:
         shape = L.shape_terms(out, batch, self.characters, dead_zones=cfg.dead_zones, scale=cfg.penetration_scale,
                               contact=contact, attract_truncation=cfg.attract_truncation,
                               gate_factor=w.gate_shape, route=route, attract_to_arms=cfg.attract_to_arms,
-                              arm_factor=cfg.attract_arm_factor, two_sided=cfg.attract_two_sided)
+                              arm_factor=cfg.attract_arm_factor, two_sided=cfg.attract_two_sided,
+                              nearest=cfg.attract_nearest)
         terms.update(shape)
         rep = sum(shape[f"R_{limb}"] for limb in LIMBS)
         terms["total"] = terms["ret"] + w.repulsive * rep + w.attractive * shape["attract"]
