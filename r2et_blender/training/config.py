@@ -333,9 +333,11 @@ def _cpu() -> TrainConfig:
         # penetration is pushed back while the hands are pulled to the surface.
         # Later: the mean over the hand's vertices rewards burying a touching hand (it is smallest
         # with the whole hand inside); the nearest vertex's signed distance, both sides, is
-        # smallest with the hand resting on the body, so the arms get the full gradient again.
+        # smallest with the hand resting on the body. Arm gradient factor: at 1.0 the arm MLPs
+        # barely moved (penetration −4 % after 2 epochs), at 0 (the reference) they pushed the
+        # arms far out (penetration −92 %, contact error ×3.8, after 3 epochs); 0.3 in between.
         attract_to_arms=True,
-        attract_arm_factor=1.0,
+        attract_arm_factor=0.3,
         attract_nearest=True,
         attract_two_sided=True,
         dead_zones=(0.0, 0.0, 10.0, 15.0),
