@@ -26,7 +26,8 @@ frames where the performer A's own hand touches A's body (one of A's hand vertic
 ``contact_threshold``, 2 cm, of A's body or inside it, by A's distance fields). The reference
 pulls every hand that comes within the truncation distance (20 cm) of the body, which also drags
 hands that merely pass near the body onto it; the contact gate keeps the term to the contacts
-the source motion really has.
+the source motion really has. Optionally (``nearest``, on in the cpu preset) the term measures the
+hand's nearest vertex instead of the mean over its vertices (see :func:`shape_terms`).
 """
 from __future__ import annotations
 
