@@ -36,6 +36,7 @@ from .torch_ops import qmul, qnormalize
 
 from . import skeleton
 from .errors import R2ETError
+from .numpy_model import SKELETON_RESIDUALS
 from .types import Character, Motion, RetargetResult
 
 __all__ = [
@@ -74,10 +75,6 @@ right leg): (14, 15, 16, 18, 19, 20, 6, 7, 10, 11)."""
 
 
 # ============================================================================ configuration
-
-
-SKELETON_RESIDUALS = ("data_mean", "identity")
-"""Values of :attr:`R2ETConfig.skeleton_residual`."""
 
 
 @dataclass

@@ -66,6 +66,8 @@ _NORM_KEYS = {"q_mean": (NUM_JOINTS, 4), "q_std": (NUM_JOINTS, 4), "offset_mean"
 _LN_EPS = 1e-5  # torch.nn.LayerNorm default
 _QNORM_EPS = 1e-12  # torch_ops.qnormalize
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+SKELETON_RESIDUALS = ("data_mean", "identity")
+"""Values of ``R2ETConfig.skeleton_residual`` (defined here, torch-free, for both backends)."""
 
 # Config fields the forward pass needs (all written by R2ETConfig.to_dict()).
 _INT_FIELDS = ("q_token", "q_width", "q_heads", "q_mlp", "q_layers",
@@ -312,7 +314,7 @@ def _read_config(name: str, raw: Any) -> dict[str, Any]:
             raise R2ETError(f"{name} has an invalid config: field {key} = {data[key]!r}")
         cfg[key] = v
     residual = cfg.get("skeleton_residual", "data_mean")  # absent in files written before the field
-    if residual not in ("data_mean", "identity"):
+    if residual not in SKELETON_RESIDUALS:
         raise R2ETError(f"{name} has an invalid config: skeleton_residual = {residual!r}")
     cfg["skeleton_residual"] = residual
     for what in ("q", "skel"):
