@@ -497,3 +497,77 @@ def test_identity_residual_matches_torch(tmp_path):
     args = inputs(np.random.default_rng(8), 2, 3)
     diffs = max_diff(torch_forward(model, args), net.forward(*args))
     assert max(diffs.values()) < TOL, diffs
+
+
+def contact_model(seed: int = 5) -> R2ET:
+    cfg = preset_config("cpu")
+    cfg.contact_features = True
+    torch.manual_seed(seed)
+    model = R2ET(cfg, real_normalization(2))
+    g = torch.Generator().manual_seed(seed + 1)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.05)
+    return model.eval()
+
+
+def test_contact_features_reach_both_backends_and_change_the_shape_output(tmp_path):
+    from r2et_blender.core import contact_features as CF
+
+    model = contact_model()
+    net = NumpyR2ET.load(export_numpy(tmp_path / "contact.npz", model))
+    assert net.config["contact_features"] is True
+    args = inputs(np.random.default_rng(9), 2, 4)
+    feats = np.random.default_rng(10).uniform(-1, 1, size=(2, 4, CF.NUM_FEATURES)).astype(np.float32)
+    seen = []
+
+    def fn(q_sem):
+        seen.append(np.asarray(q_sem).shape)
+        return feats
+
+    with torch.no_grad():
+        ref = model(*(torch.as_tensor(x) for x in args), contact=lambda q: torch.as_tensor(fn(q)))
+    out = net.forward(*args, contact=fn)
+    assert seen == [(2, 4, J, 4), (2, 4, J, 4)]           # called with q^γ, once per backend
+    assert max(max_diff(ref, out).values()) < TOL
+    # without a callable: the "no geometry" features; they give another shape output and gate
+    far = net.forward(*args)
+    ref_far = torch_forward(model, args)
+    assert max(max_diff(ref_far, far).values()) < TOL
+    np.testing.assert_allclose(far["q_sem"], out["q_sem"])   # ΔF_s does not see the features
+    assert np.abs(far["w"] - out["w"]).max() > 1e-3 and np.abs(far["dq_g"] - out["dq_g"]).max() > 1e-3
+    with pytest.raises(ValueError, match="contact features must be"):
+        net.forward(*args, contact=lambda q: feats[:, :2])
+
+
+def test_contact_methods_agree_with_and_without_a_performer_body(tmp_path):
+    model = contact_model(7)
+    net = NumpyR2ET.load(export_numpy(tmp_path / "contact.npz", model))
+    target, bare = synthetic_character(), synthetic_character(with_mesh=False)
+    source = synthetic_character(seed=4, scale=1.0, arm=1.0)
+    results = {}
+    for name, motion, character in (("src", synthetic_motion(20, seed=1, source=source), target),
+                                    ("nosrc", synthetic_motion(20, seed=1), target),
+                                    ("bare", synthetic_motion(9, seed=2), bare)):
+        ref = R2ETMethod(model, chunk_frames=8).retarget(motion, character)
+        res = NumpyR2ETMethod(net, chunk_frames=7).retarget(motion, character)
+        assert np.abs(res.rotations - ref.rotations).max() < TOL, name
+        results[name] = res
+    # the performer's body changes the source features and so the result
+    assert np.abs(results["src"].info["q_shape"] - results["nosrc"].info["q_shape"]).max() > 1e-4
+
+
+def test_files_without_the_contact_field_have_no_contact_inputs(tmp_path):
+    model = random_model("cpu", seed=6)
+    good = export_numpy(tmp_path / "m.npz", model)
+    data = json.loads(str(np.load(good)["__config__"]))
+    data.pop("contact_features", None)
+    old = _rewrite(good, tmp_path / "old.npz", __config__=np.array(json.dumps(data)))
+    net = NumpyR2ET.load(old)
+    assert net.config["contact_features"] is False
+    args = inputs(np.random.default_rng(6), 1, 3)
+    assert max(max_diff(torch_forward(model, args), net.forward(*args)).values()) < TOL
+    data["contact_features"] = "yes"
+    bad = _rewrite(good, tmp_path / "bad.npz", __config__=np.array(json.dumps(data)))
+    with pytest.raises(R2ETError, match="contact_features"):
+        NumpyR2ET.load(bad)

@@ -668,3 +668,34 @@ def test_nearest_attraction_is_smallest_when_the_hand_rests_on_the_body(train_ch
     assert near[1] < near[0] and near[1] < near[2]
     one_sided = [attract(d, nearest=True) for d in depths]
     assert one_sided[0] > 0 and one_sided[1] == one_sided[2] == 0.0
+
+
+def test_stage2_with_contact_features_starts_from_a_stage1_without_them(tmp_path, motions, train_chars):
+    """A stage 1 trained without the contact inputs starts a stage 2 with them: ΔF_s and the
+    discriminator come from the file, ΔF_g (at the identity) and F_w start fresh; the features the
+    networks see in training are the torch twin's, and they move the shape output."""
+    from r2et_blender.core import contact_features as CF
+
+    cfg = tiny_config(stage1=StageConfig(1, 2, 2, 1e-3, 0), stage2=StageConfig(1, 2, 2, 1e-3, 0))
+    Trainer(cfg, tmp_path / "a", motions, train_chars, progress=False).run((1,))
+    s1 = Trainer.read_checkpoint(tmp_path / "a" / "stage1.pt")
+    model = dict(TINY_MODEL, contact_features=True)
+    cfg2 = tiny_config(model=model, stage1=StageConfig(1, 2, 2, 1e-3, 0), stage2=StageConfig(1, 2, 2, 1e-3, 0),
+                       contact_source_dropout=0.5)
+    trainer = Trainer(cfg2, tmp_path / "b", motions, train_chars, progress=False)
+    trainer._load_weights(s1, stage1_only=True)
+    mine = trainer.model.state_dict()
+    for key, value in s1["model"].items():
+        if key.startswith("skeleton_module."):
+            assert torch.equal(mine[key], value), key
+    width = trainer.model.shape_module.limbs["left_arm"][0].in_features
+    assert width == 22 * 10 + CF.NUM_FEATURES
+    batch = trainer.sampler.batch(np.random.default_rng(0), np.arange(4) % motions.num_windows)
+    with torch.no_grad():
+        out = trainer._forward(batch, contact=True)
+    # fresh ΔF_g is the identity, whatever the features
+    assert torch.allclose(out.q_shape, out.q_sem, atol=1e-5)
+    with pytest.raises(RuntimeError, match="size mismatch"):
+        Trainer(cfg2, tmp_path / "c", motions, train_chars, progress=False)._load_weights(s1)
+    path = trainer.run((2,), init=tmp_path / "a" / "stage1.pt")
+    assert path.is_file()

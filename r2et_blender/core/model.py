@@ -35,6 +35,8 @@ from .blend import BLEND_MODES, blend_coefficients, blend_factors, blend_numpy, 
 from .torch_ops import qmul, qnormalize
 
 from . import skeleton
+from .contact_features import NUM_FEATURES as NUM_CONTACT_FEATURES
+from .contact_features import absent as _absent_contact
 from .errors import R2ETError
 from .numpy_model import SKELETON_RESIDUALS
 from .types import Character, Motion, RetargetResult
@@ -117,6 +119,11 @@ class R2ETConfig:
     gate_dropout: float = 0.0
     gate_ones_prob: float = 0.4
     """Training only: fraction of frames whose gate is replaced by all ones."""
+    contact_features: bool = False
+    """This project's addition (False = the reference): ΔF_g and F_w also see the per-frame
+    contact features of :mod:`.contact_features` (where the target's hands and forearms are
+    relative to its body under q^γ, and whether the source's hands touch the source's body), so
+    that they can tell a hand resting on the body from one sinking into it."""
     strength: float = 0.8
     """Default global blend strength k at inference (k = 1 in training)."""
     # Discriminator (stage 1)
@@ -253,6 +260,17 @@ quat_mul = qmul
 """Hamilton product ``a ⊗ b`` of ``(..., 4)`` tensors (:func:`.torch_ops.qmul`)."""
 quat_normalize = qnormalize
 """``q / |q|`` over the last axis (:func:`.torch_ops.qnormalize`)."""
+
+
+def absent_features(lead: tuple[int, ...]) -> torch.Tensor:
+    """:func:`.contact_features.absent` as a float32 tensor."""
+    return torch.as_tensor(_absent_contact(lead), dtype=torch.float32)
+
+
+def input_width(config: R2ETConfig) -> int:
+    """Per-frame input width of ΔF_g's limb MLPs and of F_w: 22 × 10, plus the contact features
+    when the config has them."""
+    return NUM_JOINTS * 10 + (NUM_CONTACT_FEATURES if config.contact_features else 0)
 
 
 def quat_canonical(q: torch.Tensor) -> torch.Tensor:
@@ -481,7 +499,8 @@ class SkeletonAwareModule(nn.Module):
 
 
 class ShapeAwareModule(nn.Module):
-    """ΔF_g: four independent limb MLPs, input (…, 220) = 22 × [φ_A, φ_B, standardised q^γ] →
+    """ΔF_g: four independent limb MLPs, input (…, 220) = 22 × [φ_A, φ_B, standardised q^γ]
+    (then the contact features, with ``config.contact_features``) →
     raw Δq_g (…, 10, 4) for :data:`SHAPE_JOINT_ORDER` (other joints get the identity).
 
     The last layers start at zero weight and a bias that de-standardises to the identity
@@ -490,7 +509,7 @@ class ShapeAwareModule(nn.Module):
 
     def __init__(self, config: R2ETConfig, normalization: Normalization | None = None):
         super().__init__()
-        in_dim = NUM_JOINTS * 10
+        in_dim = input_width(config)
         self.limbs = nn.ModuleDict({
             name: mlp((in_dim, *config.shape_hidden, 4 * len(joints)), config.shape_dropout)
             for name, joints in skeleton.LIMB_JOINTS.items()
@@ -520,11 +539,12 @@ class ShapeAwareModule(nn.Module):
 
 
 class BalancingGate(nn.Module):
-    """F_w: (…, 220) = 22 × [standardised γ_B, φ_B, standardised q^γ] → w (…, 22) in (0, 1)."""
+    """F_w: (…, 220) = 22 × [standardised γ_B, φ_B, standardised q^γ] (then the contact features,
+    with ``config.contact_features``) → w (…, 22) in (0, 1)."""
 
     def __init__(self, config: R2ETConfig):
         super().__init__()
-        self.net = mlp((NUM_JOINTS * 10, *config.gate_hidden, NUM_JOINTS), config.gate_dropout)
+        self.net = mlp((input_width(config), *config.gate_hidden, NUM_JOINTS), config.gate_dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.net(x))
@@ -657,7 +677,8 @@ class R2ET(nn.Module):
         return counts
 
     def forward(self, q_A: torch.Tensor, gamma_A: torch.Tensor, gamma_B: torch.Tensor,
-                phi_A: torch.Tensor, phi_B: torch.Tensor, strength: float = 1.0) -> R2ETOutput:
+                phi_A: torch.Tensor, phi_B: torch.Tensor, strength: float = 1.0,
+                contact=None) -> R2ETOutput:
         """Retarget a batch of poses.
 
         Args:
@@ -665,6 +686,9 @@ class R2ET(nn.Module):
             gamma_A, gamma_B: (B, 22, 3) rest offsets of source and target (raw, metres).
             phi_A, phi_B: (B, 22, 3) shape descriptors (zeros for a character without a mesh).
             strength: global blend strength k of the final ``q`` (1 in training).
+            contact: with ``config.contact_features``, a callable mapping the (detached) q^γ
+                (B, T, 22, 4) to the contact features (B, T, NUM_CONTACT_FEATURES) (tensor or
+                array); None = no body geometry known (:func:`.contact_features.absent`).
         """
         if q_A.ndim != 4 or q_A.shape[2:] != (NUM_JOINTS, 4):
             raise ValueError(f"q_A must be (B, T, 22, 4), got {tuple(q_A.shape)}")
@@ -694,6 +718,13 @@ class R2ET(nn.Module):
 
         shape_in = torch.cat((per_frame(phi_A), per_frame(phi_B), q_in), dim=-1).reshape(b, t, j * 10)
         gate_in = torch.cat((per_frame(g_b), per_frame(phi_B), q_in), dim=-1).reshape(b, t, j * 10)
+        if self.config.contact_features:
+            feats = absent_features((b, t)) if contact is None else contact(q_sem_d)
+            feats = torch.as_tensor(feats, dtype=shape_in.dtype, device=shape_in.device)
+            if tuple(feats.shape) != (b, t, NUM_CONTACT_FEATURES):
+                raise ValueError(f"contact features must be ({b}, {t}, {NUM_CONTACT_FEATURES}), got {tuple(feats.shape)}")
+            shape_in = torch.cat((shape_in, feats), dim=-1)
+            gate_in = torch.cat((gate_in, feats), dim=-1)
 
         joints = self.shape_module.joints
         dq_limbs = quat_normalize(norm.destandardize_q(self.shape_module(shape_in), joints))
@@ -764,9 +795,9 @@ class R2ETMethod(InferenceSettings):
         model = self.model
         dev = self._device()
 
-        def forward(q, g_a, g_b, p_a, p_b):
+        def forward(q, g_a, g_b, p_a, p_b, contact):
             t = [torch.as_tensor(x, device=dev) for x in (q, g_a, g_b, p_a, p_b)]
-            out = model(*t)
+            out = model(*t, contact=None if contact is None else (lambda q_sem: contact(q_sem.cpu().numpy())))
             return tuple(x.cpu().double().numpy() for x in (out.q_sem, out.q_shape, out.w))
 
         was_training = model.training

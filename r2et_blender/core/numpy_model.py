@@ -37,7 +37,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import skeleton
+from . import contact_features, skeleton
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
 from .r2et_inference import DEFAULT_SMOOTHING_S, InferenceSettings
@@ -283,10 +283,11 @@ def _expected_shapes(cfg: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
             cfg["skel_layers"])
     width = cfg["q_width"] + 2 * cfg["skel_width"]
     mlp("skeleton_module.decoder", [width, *cfg["decoder_hidden"], 4], 0.0)
+    in_dim = NUM_JOINTS * 10 + (contact_features.NUM_FEATURES if cfg.get("contact_features") else 0)
     for name, joints in skeleton.LIMB_JOINTS.items():
-        mlp(f"shape_module.limbs.{name}", [NUM_JOINTS * 10, *cfg["shape_hidden"], 4 * len(joints)],
+        mlp(f"shape_module.limbs.{name}", [in_dim, *cfg["shape_hidden"], 4 * len(joints)],
             cfg["shape_dropout"])
-    mlp("gate.net", [NUM_JOINTS * 10, *cfg["gate_hidden"], NUM_JOINTS], cfg["gate_dropout"])
+    mlp("gate.net", [in_dim, *cfg["gate_hidden"], NUM_JOINTS], cfg["gate_dropout"])
     return shapes
 
 
@@ -317,6 +318,10 @@ def _read_config(name: str, raw: Any) -> dict[str, Any]:
     if residual not in SKELETON_RESIDUALS:
         raise R2ETError(f"{name} has an invalid config: skeleton_residual = {residual!r}")
     cfg["skeleton_residual"] = residual
+    contact = cfg.get("contact_features", False)  # absent in files written before the field
+    if not isinstance(contact, bool):
+        raise R2ETError(f"{name} has an invalid config: contact_features = {contact!r}")
+    cfg["contact_features"] = contact
     for what in ("q", "skel"):
         heads = cfg[f"{what}_heads"]
         if cfg[f"{what}_token"] % heads or cfg[f"{what}_width"] % heads:
@@ -502,7 +507,8 @@ class NumpyR2ET:
 
     # ---------------------------------------------------------------- forward
 
-    def forward(self, q_A, gamma_A, gamma_B, phi_A, phi_B, strength: float | None = None) -> dict[str, np.ndarray]:
+    def forward(self, q_A, gamma_A, gamma_B, phi_A, phi_B, strength: float | None = None,
+                contact=None) -> dict[str, np.ndarray]:
         """Retarget a batch of poses (eval mode, deterministic).
 
         Args:
@@ -510,6 +516,9 @@ class NumpyR2ET:
             gamma_A, gamma_B: (B, 22, 3) rest offsets of source and target (metres).
             phi_A, phi_B: (B, 22, 3) shape descriptors (zeros for a character without a mesh).
             strength: when given, the result also holds the final blend ``q`` with this k.
+            contact: with the config's ``contact_features``, a callable mapping q^γ (B, T, 22, 4)
+                to the contact features (B, T, NUM_FEATURES) of :mod:`.contact_features`; None =
+                no body geometry known (:func:`.contact_features.absent`).
 
         Returns a dict of arrays in the model's dtype: ``q_copy`` (the input), ``q_sem`` = q_A ⊗
         Δq_s, ``q_shape`` = q_sem ⊗ Δq_g (limb joints), ``w`` (B, T, 22) the gate, ``dq_s``,
@@ -542,6 +551,14 @@ class NumpyR2ET:
 
         shape_in = np.concatenate((per_frame(phi_A), per_frame(phi_B), q_in), axis=-1).reshape(b, t, j * 10)
         gate_in = np.concatenate((per_frame(g_b), per_frame(phi_B), q_in), axis=-1).reshape(b, t, j * 10)
+        if self.config.get("contact_features"):
+            feats = contact_features.absent((b, t)) if contact is None else contact(q_sem)
+            feats = np.asarray(feats, dtype=dt)
+            if feats.shape != (b, t, contact_features.NUM_FEATURES):
+                raise ValueError(f"contact features must be ({b}, {t}, {contact_features.NUM_FEATURES}),"
+                                 f" got {feats.shape}")
+            shape_in = np.concatenate((shape_in, feats), axis=-1)
+            gate_in = np.concatenate((gate_in, feats), axis=-1)
 
         # ΔF_g on the limb joints
         raw_g = np.concatenate([_mlp(shape_in, layers).reshape(b, t, n, 4) for n, layers in self._limbs], axis=-2)
@@ -630,8 +647,8 @@ class NumpyR2ETMethod(InferenceSettings):
     def retarget(self, motion: Motion, character: Character) -> RetargetResult:
         from . import r2et_inference
 
-        def forward(q, g_a, g_b, p_a, p_b):
-            out = self.model.forward(q, g_a, g_b, p_a, p_b)
+        def forward(q, g_a, g_b, p_a, p_b, contact):
+            out = self.model.forward(q, g_a, g_b, p_a, p_b, contact=contact)
             return out["q_sem"], out["q_shape"], out["w"]
 
         return r2et_inference.retarget(self, motion, character, forward, self.model.phi_mean, backend="numpy")

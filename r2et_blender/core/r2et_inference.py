@@ -20,8 +20,10 @@ NUM_JOINTS = skeleton.NUM_JOINTS
 DEFAULT_SMOOTHING_S = 0.05
 """σ (seconds) of the Gaussian that smooths the networks' residuals and gate over time
 (:func:`smooth_residuals`; 1.5 frames at 30 fps); 0 turns it off."""
-Forward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
-"""(q (1,T,22,4), γ_A, γ_B, φ_A, φ_B as (1,22,3) float32) → (q_sem, q_shape, w) of that chunk."""
+Forward = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""(q (1,T,22,4), γ_A, γ_B, φ_A, φ_B as (1,22,3) float32, contact) → (q_sem, q_shape, w) of that
+chunk; ``contact`` maps the chunk's q^γ (1,T,22,4) to its contact features (see
+:class:`ContactInputs`)."""
 
 
 class InferenceSettings:
@@ -64,6 +66,64 @@ def shapes(motion: Motion, character: Character, source_shape, phi_mean: np.ndar
     return np.asarray(phi_mean, dtype=np.float64), phi_b
 
 
+_GEOMETRY_CACHE: dict[tuple, "contact_features.ContactGeometry"] = {}
+
+
+def contact_geometry(character: Character):
+    """The character's :class:`.contact_features.ContactGeometry` (None without a mesh), cached
+    for the last few characters (keyed by the identity of its arrays)."""
+    if not character.has_mesh:
+        return None
+    from . import contact_features
+
+    key = (id(character.vertices), id(character.weights), id(character.offsets), character.vertices.shape)
+    geo = _GEOMETRY_CACHE.get(key)
+    if geo is None:
+        geo = contact_features.geometry(character.offsets, character.vertices, character.weights)
+        if len(_GEOMETRY_CACHE) >= 8:
+            _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
+        _GEOMETRY_CACHE[key] = geo
+    return geo
+
+
+class ContactInputs:
+    """The contact features of one retargeting call, computed only if a network asks for them:
+    the target's regions under each chunk's q^γ, the source's hands under the source motion on
+    the performer's body (``motion.source``; unknown without its mesh)."""
+
+    def __init__(self, motion: Motion, character: Character, q_source: np.ndarray):
+        self.motion, self.character, self.q_source = motion, character, q_source
+        self._source = None
+
+    def _source_distances(self):
+        if self._source is None:
+            src = self.motion.source
+            geo = contact_geometry(src) if src is not None else None
+            if geo is None:
+                self._source = (None, 1.0)
+            else:
+                from . import contact_features
+
+                self._source = (contact_features.region_distances(geo, self.q_source)[0], geo.height)
+        return self._source
+
+    def chunk(self, start: int) -> Callable[[np.ndarray], np.ndarray]:
+        """The features function of the chunk that starts at frame ``start``."""
+        def features(q_sem) -> np.ndarray:
+            from . import contact_features
+
+            q = np.asarray(q_sem, dtype=np.float64)
+            geo = contact_geometry(self.character)
+            if geo is None:
+                return contact_features.absent(q.shape[:2])
+            td, tn = contact_features.region_distances(geo, q[0])
+            sd, sh = self._source_distances()
+            sd = None if sd is None else sd[start:start + q.shape[1]]
+            return contact_features.assemble(td, tn, geo.height, sd, sh)[None]
+
+        return features
+
+
 def smooth_residuals(q_in: np.ndarray, q_sem: np.ndarray, q_shape: np.ndarray, w: np.ndarray,
                      sigma_frames: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Smooth what the networks ADD over time, not the motion: the skeleton residual
@@ -97,8 +157,10 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
     parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
     step = max(1, int(method.chunk_frames))
     progress = progress or getattr(method, "progress", None)  # (frames done, frames); may raise to stop
+    contact = ContactInputs(motion, character, q_in.astype(np.float64))
     for start in range(0, motion.num_frames, step):
-        for key, value in zip(parts, forward(q_in[None, start:start + step], g_a, g_b, p_a, p_b)):
+        for key, value in zip(parts, forward(q_in[None, start:start + step], g_a, g_b, p_a, p_b,
+                                             contact.chunk(start))):
             parts[key].append(np.asarray(value[0], dtype=np.float64))
         if progress is not None:
             progress(min(start + step, motion.num_frames), motion.num_frames)

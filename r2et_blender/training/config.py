@@ -107,6 +107,10 @@ class TrainConfig:
     """The attraction measures each hand's nearest vertex (signed distance to the body) instead
     of the mean over its vertices (see :func:`.losses.shape_terms`); False = the reference's mean,
     which rewards burying a touching hand."""
+    contact_source_dropout: float = 0.2
+    """Stage 2 with the model's ``contact_features``: the share of samples whose source body the
+    networks do not see (the unknown-source features), so that they also learn what to do with a
+    motion that has no performer mesh (a BVH)."""
     contact_threshold: float = 0.02
     """A's hand counts as touching A's body when one of its vertices is within this distance
     (metres) of, or inside, A's body."""

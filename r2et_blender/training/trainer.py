@@ -37,6 +37,7 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
+from ..core import contact_features
 from ..core.errors import R2ETError
 from ..core.model import R2ET, Discriminator, Normalization, blend
 from . import losses as L
@@ -130,6 +131,14 @@ class Trainer:
         self.stages_done: list[int] = []
         self.rows: list[dict] = []
         self.normalized = False
+        self.contact_geometries = None
+        if mc.contact_features:
+            from .contact import TorchContactGeometry
+
+            self.contact_geometries = [
+                TorchContactGeometry(contact_features.geometry(c.offsets.double().numpy(), c.vertices.double().numpy(),
+                                                               c.weights.double().numpy()))
+                for c in self.characters]
 
     # ------------------------------------------------------------------ files
     @property
@@ -176,9 +185,26 @@ class Trainer:
             raise R2ETError(f"{path} has checkpoint version {state.get('version')!r}, expected {CHECKPOINT_VERSION}")
         return state
 
-    def _load_weights(self, state: dict) -> None:
-        self.model.set_normalization(Normalization.from_stats(state["normalization"]), reset_shape_identity=False)
-        self.model.load_state_dict(state["model"])
+    def _load_weights(self, state: dict, stage1_only: bool = False) -> None:
+        """Weights of a checkpoint. ``stage1_only`` (a stage-1 checkpoint that starts stage 2):
+        ΔF_g and F_w keep their fresh initialisation where the checkpoint's differ in shape (a
+        stage 1 trained without the contact features; stage 1 never trains them)."""
+        norm = Normalization.from_stats(state["normalization"])
+        weights = dict(state["model"])
+        fresh = False
+        if stage1_only:
+            mine = self.model.state_dict()
+            for key in list(weights):
+                if key.startswith(("shape_module.", "gate.")) and key in mine and mine[key].shape != weights[key].shape:
+                    del weights[key]
+                    fresh = True
+            if fresh:  # drop all of ΔF_g and F_w, not a mix
+                for key in [k for k in weights if k.startswith(("shape_module.", "gate."))]:
+                    del weights[key]
+        self.model.set_normalization(norm, reset_shape_identity=fresh)
+        missing, unexpected = self.model.load_state_dict(weights, strict=not fresh)
+        if fresh and (unexpected or any(not k.startswith(("shape_module.", "gate.")) for k in missing)):
+            raise R2ETError(f"stage-1 checkpoint does not match the model: missing {missing}, unexpected {unexpected}")
         self.disc.load_state_dict(state["disc"])
         self.normalized = True
 
@@ -259,7 +285,7 @@ class Trainer:
                 s1 = self.read_checkpoint(src)
                 if 1 not in s1["stages_done"]:
                     raise R2ETError(f"{src} holds no finished stage 1")
-                self._load_weights(s1)
+                self._load_weights(s1, stage1_only=True)
                 self.stages_done = [1]
                 self.global_step = int(s1["global_step"])
                 self.elapsed = float(s1["elapsed"])
@@ -425,8 +451,19 @@ class Trainer:
         (bar.write if bar is not None else self.log)(msg)
 
     # ------------------------------------------------------------------ steps
-    def _forward(self, batch):
-        return self.model(batch.q_A, batch.gamma_A, batch.gamma_B, batch.phi_A, batch.phi_B, strength=1.0)
+    def _forward(self, batch, contact: bool = False):
+        """The model on a batch; ``contact`` (stage 2): with the contact features (the source's
+        body hidden from a ``contact_source_dropout`` share of the samples)."""
+        fn = None
+        if contact and self.contact_geometries is not None:
+            from .contact import batch_features
+
+            known = torch.rand(batch.q_A.shape[0]) >= float(self.config.contact_source_dropout)
+
+            def fn(q_sem):
+                return batch_features(q_sem, batch.char_B, batch.q_A, batch.char_A, self.contact_geometries, known)
+        return self.model(batch.q_A, batch.gamma_A, batch.gamma_B, batch.phi_A, batch.phi_B, strength=1.0,
+                          contact=fn)
 
     def stage1_losses(self, batch, out=None) -> dict[str, torch.Tensor]:
         """Stage-1 loss terms (generator side) of a batch."""
@@ -472,7 +509,7 @@ class Trainer:
     def stage2_losses(self, batch, out=None, route: bool = True) -> dict[str, torch.Tensor]:
         """Stage-2 terms: L_ret's parts, the (routed) repulsive/attractive terms and ``total``."""
         cfg, w = self.config, self.config.weights
-        out = self._forward(batch) if out is None else out
+        out = self._forward(batch, contact=True) if out is None else out
         q = out.q
         # cfg.gate_cons False: L_cons trains the limb MLPs only (the gate's w is detached in it)
         q_cons = q if cfg.gate_cons else blend(out.q_sem.detach(), out.q_shape, out.w_used.detach(), 1.0)

@@ -1,0 +1,218 @@
+"""Per-frame contact features: where the hands and forearms are relative to the body (numpy).
+
+This project's addition to the shape-aware module and the balancing gate (the reference feeds
+them φ_A, φ_B and q^γ only). From the rotations alone an MLP cannot tell a hand that rests on
+the belly in the source from one that sinks into a bulkier target's belly, so training either
+left every arm where it was or pushed every arm out (see ``docs/r2et-reference.md`` and the README's
+"Where training stands"). With these inputs both networks see, per frame:
+
+- for the target's left/right hand and left/right forearm (under the pose they correct, q^γ):
+  the signed distance of the region's nearest point to the body (negative inside), and the
+  outward normal of the body there;
+- for the source's hands (under the source motion on the source's own body): the same signed
+  distance, which says whether the performer's hand touches its body;
+- a flag, 1 when the source's body is known (0: a motion without a performer mesh, e.g. a BVH;
+  then the source distances are 0 and the networks fall back to what they learnt for that case).
+
+Geometry (one :class:`ContactGeometry` per character, built once from its T-pose mesh):
+``POINTS_PER_REGION`` vertices per region (farthest-point sampled from the vertices whose
+dominant joint is the region's joint) and coarse convex hulls of the body parts of
+:data:`.body.BODY_PARTS` (the hull of ``HULL_POINTS`` farthest-point samples of each part's
+full hull, so the per-frame cost stays small). The signed distance of a point to a part is the
+largest plane distance over the part hull's faces (exact inside, a lower bound of the distance
+outside); to the body, the smallest over the parts.
+
+Frames and units: the canonical frame (Y-up, front +Z, left +X), metres. The root sits at the
+origin (features are translation invariant). Distances are divided by the character's height,
+multiplied by :data:`DISTANCE_SCALE` and clipped to [−1, 1] (±17 cm on a 1.7 m character).
+
+:func:`features` here is the definition used at inference; the training code has a torch twin
+(:mod:`r2et_blender.training.contact`) that the tests hold to this one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import body, kinematics
+from . import quaternion as Q
+from . import skeleton
+
+__all__ = ["REGIONS", "REGION_JOINTS", "SOURCE_REGIONS", "NUM_FEATURES", "POINTS_PER_REGION", "HULL_POINTS",
+           "DISTANCE_SCALE", "ContactGeometry", "geometry", "farthest_points", "region_distances",
+           "features", "absent", "assemble"]
+
+REGIONS: tuple[str, ...] = ("left_hand", "right_hand", "left_forearm", "right_forearm")
+REGION_JOINTS: tuple[int, ...] = tuple(skeleton.JOINT_INDEX[n] for n in
+                                       ("LeftHand", "RightHand", "LeftForeArm", "RightForeArm"))
+SOURCE_REGIONS = 2
+"""The source contributes its first two regions (the hands)."""
+NUM_FEATURES = len(REGIONS) * 4 + SOURCE_REGIONS + 1
+"""Per frame: 4 target distances, 4 × 3 normals, 2 source distances, 1 source flag (19)."""
+POINTS_PER_REGION = 16
+HULL_POINTS = 48
+DISTANCE_SCALE = 10.0
+_PAD_OFFSET = -1.0e3  # padded planes: normal 0, offset −1000 m, never the largest
+
+
+def farthest_points(points, count: int) -> np.ndarray:
+    """Indices of ``count`` farthest-point samples of ``points`` (n, 3), starting from the point
+    farthest from their centroid (deterministic); all indices when there are at most ``count``."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    n = len(p)
+    if n <= count:
+        return np.arange(n)
+    first = int(np.argmax(((p - p.mean(axis=0)) ** 2).sum(axis=1)))
+    chosen = [first]
+    d = ((p - p[first]) ** 2).sum(axis=1)
+    for _ in range(count - 1):
+        nxt = int(np.argmax(d))
+        chosen.append(nxt)
+        d = np.minimum(d, ((p - p[nxt]) ** 2).sum(axis=1))
+    return np.asarray(chosen, dtype=np.int64)
+
+
+@dataclass
+class ContactGeometry:
+    """What :func:`features` needs of a character (canonical T-pose frame, metres)."""
+
+    offsets: np.ndarray
+    """(22, 3) the skeleton's rest offsets."""
+    height: float
+    tpose_positions: np.ndarray
+    """(22, 3) T-pose joint positions (skinning and the parts' frames)."""
+    points: np.ndarray
+    """(R, K, 3) T-pose positions of the region sample points (R = len(REGIONS))."""
+    point_weights: np.ndarray
+    """(R, K, 22) their skinning weights."""
+    point_valid: np.ndarray
+    """(R, K) bool: real samples (a region with fewer vertices than K repeats none)."""
+    part_joints: np.ndarray
+    """(P,) int64 joint of each body part hull."""
+    normals: np.ndarray
+    """(P, F, 3) outward unit normals of the hull faces (padded with zeros)."""
+    plane_offsets: np.ndarray
+    """(P, F) plane offsets: a point x is inside part p iff n·x + o <= 0 for all its faces."""
+    hulls: list = field(default_factory=list)
+    """The coarse part hulls (:class:`.body.PartMesh`) the planes come from."""
+
+    @property
+    def num_parts(self) -> int:
+        return int(len(self.part_joints))
+
+
+def geometry(offsets, vertices, weights) -> ContactGeometry:
+    """The :class:`ContactGeometry` of a character: ``offsets`` (22, 3), T-pose ``vertices``
+    (V, 3) and skinning ``weights`` (V, 22) in the canonical frame."""
+    offsets = np.asarray(offsets, dtype=np.float64)
+    v = np.asarray(vertices, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    dom = body.dominant_joint(w)
+    k = POINTS_PER_REGION
+    pts = np.zeros((len(REGIONS), k, 3))
+    pw = np.zeros((len(REGIONS), k, skeleton.NUM_JOINTS))
+    valid = np.zeros((len(REGIONS), k), dtype=bool)
+    for r, j in enumerate(REGION_JOINTS):
+        idx = np.flatnonzero(dom == j)
+        pick = idx[farthest_points(v[idx], k)] if len(idx) else idx
+        pts[r, :len(pick)] = v[pick]
+        pw[r, :len(pick)] = w[pick]
+        valid[r, :len(pick)] = True
+    hulls = []
+    for part in body.part_meshes(v, w):
+        coarse = body.part_mesh(part.vertices[farthest_points(part.vertices, HULL_POINTS)], part.joint)
+        if coarse is not None:
+            hulls.append(coarse)
+    faces = max([len(h.normals) for h in hulls], default=1)
+    normals = np.zeros((len(hulls), faces, 3))
+    plane = np.full((len(hulls), faces), _PAD_OFFSET)
+    for p, h in enumerate(hulls):
+        normals[p, :len(h.normals)] = h.normals
+        plane[p, :len(h.offsets)] = h.offsets
+    return ContactGeometry(offsets, float(skeleton.height(offsets)), kinematics.rest_positions(offsets),
+                           pts, pw, valid, np.asarray([h.joint for h in hulls], dtype=np.int64), normals, plane,
+                           hulls)
+
+
+def region_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (metres, negative inside) of each region's nearest sample point to the
+    body and the body's outward normal there (world frame), for local ``rotations`` (..., 22, 4)
+    on ``geo``'s skeleton with the root at the origin: ((..., R), (..., R, 3)). A region without
+    samples, or a character without body parts, gives +inf and a zero normal."""
+    q = np.asarray(rotations, dtype=np.float64)
+    lead = q.shape[:-2]
+    r_count, k = geo.points.shape[:2]
+    if geo.num_parts == 0 or not geo.point_valid.any():
+        return np.full(lead + (r_count,), np.inf), np.zeros(lead + (r_count, 3))
+    flat = int(np.prod(lead, dtype=np.int64))
+    q = q.reshape(flat, skeleton.NUM_JOINTS, 4)
+    world, pos = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((flat, 3)))
+    rot = Q.to_matrix(world)                                                    # (L, 22, 3, 3)
+    trans = pos - (rot @ geo.tpose_positions[..., None])[..., 0]               # (L, 22, 3)
+    wts = geo.point_weights.reshape(r_count * k, -1)                           # (N, 22)
+    affine = np.concatenate([rot.reshape(flat, -1, 9), trans], axis=-1)        # (L, 22, 12)
+    blended = wts @ affine                                                     # (L, N, 12)
+    pts = geo.points.reshape(-1, 3)
+    x = (blended[..., :9].reshape(flat, -1, 3, 3) @ pts[..., None])[..., 0] + blended[..., 9:]   # (L, N, 3)
+    pj = geo.part_joints
+    rp = rot[:, pj]                                                            # (L, P, 3, 3)
+    # x_T = R_jᵀ (x − P_j) + P^T_j in each part's T-pose frame (row vectors: (x − P_j) R_j)
+    y = x[:, None] - pos[:, pj, None, :]                                       # (L, P, N, 3)
+    xt = y @ rp + geo.tpose_positions[pj][:, None, :]
+    s = xt @ geo.normals.transpose(0, 2, 1) + geo.plane_offsets[:, None, :]    # (L, P, N, F)
+    face = s.argmax(axis=-1)                                                   # (L, P, N)
+    sp = np.take_along_axis(s, face[..., None], axis=-1)[..., 0]               # (L, P, N)
+    part = sp.argmin(axis=-2)                                                  # (L, N)
+    d = np.take_along_axis(sp, part[:, None, :], axis=-2)[:, 0, :]             # (L, N)
+    d = np.where(geo.point_valid.reshape(-1), d, np.inf).reshape(flat, r_count, k)
+    near = d.argmin(axis=-1)                                                   # (L, R)
+    dist = np.take_along_axis(d, near[..., None], axis=-1)[..., 0].reshape(lead + (r_count,))
+    li = np.arange(flat)[:, None]
+    n_idx = np.arange(r_count) * k + near.reshape(flat, r_count)               # (L, R) nearest point
+    p_star = part.reshape(flat, -1)[li, n_idx]                                 # (L, R) its part
+    f_star = face.reshape(flat, geo.num_parts, -1)[li, p_star, n_idx]          # (L, R) that part's face
+    n_local = geo.normals[p_star, f_star]                                      # (L, R, 3)
+    r_part = rp.reshape(flat, geo.num_parts, 3, 3)[li, p_star]                 # (L, R, 3, 3)
+    normal = np.einsum("lrab,lrb->lra", r_part, n_local).reshape(lead + (r_count, 3))
+    normal = np.where(np.isfinite(dist)[..., None], normal, 0.0)
+    return dist, normal
+
+
+def _scaled(dist: np.ndarray, height: float) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return np.clip(np.nan_to_num(dist / height * DISTANCE_SCALE, posinf=1.0, neginf=-1.0), -1.0, 1.0)
+
+
+def assemble(target_dist, target_normal, target_height: float, source_dist=None, source_height: float = 1.0) -> np.ndarray:
+    """The feature vector (..., :data:`NUM_FEATURES`) from region distances and normals (see the
+    module docstring); ``source_dist`` (..., R) or None (unknown source body)."""
+    td = _scaled(np.asarray(target_dist, dtype=np.float64), target_height)
+    tn = np.asarray(target_normal, dtype=np.float64)
+    lead = td.shape[:-1]
+    if source_dist is None:
+        sd = np.zeros(lead + (SOURCE_REGIONS,))
+        flag = np.zeros(lead + (1,))
+    else:
+        sd = _scaled(np.asarray(source_dist, dtype=np.float64)[..., :SOURCE_REGIONS], source_height)
+        flag = np.ones(lead + (1,))
+    return np.concatenate([td, tn.reshape(lead + (-1,)), sd, flag], axis=-1)
+
+
+def features(target: ContactGeometry, q_target, source: ContactGeometry | None = None, q_source=None) -> np.ndarray:
+    """Contact features (..., :data:`NUM_FEATURES`) of target rotations ``q_target`` (..., 22, 4)
+    and, when the source's geometry is known, of the source's own rotations ``q_source``
+    (same shape) on it."""
+    td, tn = region_distances(target, q_target)
+    sd = None
+    if source is not None and q_source is not None:
+        sd = region_distances(source, q_source)[0]
+    return assemble(td, tn, target.height, sd, source.height if source is not None else 1.0)
+
+
+def absent(lead: tuple[int, ...]) -> np.ndarray:
+    """Features of a target without body geometry: every region far (+1), no normals, unknown
+    source."""
+    out = np.zeros(tuple(lead) + (NUM_FEATURES,))
+    out[..., :len(REGIONS)] = 1.0
+    return out

@@ -1,0 +1,118 @@
+"""Torch twin of :mod:`r2et_blender.core.contact_features` for training batches (no gradient:
+the features are inputs of the shape-aware module and the gate, not something they optimise).
+
+The numpy module is the definition (inference uses it); ``tests/test_contact_features.py`` holds
+this one to it.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from ..core import contact_features as CF
+from ..core import skeleton
+from ..core.torch_ops import forward_kinematics, quat_to_matrix
+
+__all__ = ["TorchContactGeometry", "region_distances", "batch_features"]
+
+
+class TorchContactGeometry:
+    """A :class:`~r2et_blender.core.contact_features.ContactGeometry` as float32 tensors."""
+
+    def __init__(self, geo: CF.ContactGeometry):
+        f = dict(dtype=torch.float32)
+        self.offsets = torch.as_tensor(geo.offsets, **f)
+        self.height = float(geo.height)
+        self.tpose = torch.as_tensor(geo.tpose_positions, **f)
+        self.points = torch.as_tensor(geo.points.reshape(-1, 3), **f)
+        self.weights = torch.as_tensor(geo.point_weights.reshape(-1, skeleton.NUM_JOINTS), **f)
+        self.valid = torch.as_tensor(geo.point_valid.reshape(-1))
+        self.regions, self.per_region = geo.points.shape[:2]
+        self.part_joints = torch.as_tensor(geo.part_joints, dtype=torch.long)
+        self.normals = torch.as_tensor(geo.normals, **f)
+        self.plane_offsets = torch.as_tensor(geo.plane_offsets, **f)
+
+    @property
+    def num_parts(self) -> int:
+        return int(self.part_joints.numel())
+
+
+@torch.no_grad()
+def region_distances(geo: TorchContactGeometry, q: torch.Tensor, offsets: torch.Tensor | None = None
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """As :func:`core.contact_features.region_distances`: local rotations ``q`` (L, 22, 4) on
+    ``offsets`` (default the geometry's own skeleton) → distances (L, R), normals (L, R, 3)."""
+    q = q.float()
+    flat = q.shape[0]
+    r, k = geo.regions, geo.per_region
+    if geo.num_parts == 0 or not bool(geo.valid.any()):
+        return torch.full((flat, r), float("inf")), torch.zeros(flat, r, 3)
+    offs = geo.offsets if offsets is None else offsets.float()
+    world, pos = forward_kinematics(q, offs, root=q.new_zeros(flat, 3))
+    rot = quat_to_matrix(world)                                                 # (L, 22, 3, 3)
+    trans = pos - (rot @ geo.tpose[..., None])[..., 0]
+    affine = torch.cat((rot.flatten(-2), trans), dim=-1)                        # (L, 22, 12)
+    blended = geo.weights @ affine                                              # (L, N, 12)
+    x = (blended[..., :9].unflatten(-1, (3, 3)) @ geo.points[..., None])[..., 0] + blended[..., 9:]
+    pj = geo.part_joints
+    rp = rot[:, pj]                                                             # (L, P, 3, 3)
+    y = x[:, None] - pos[:, pj, None, :]
+    xt = y @ rp + geo.tpose[pj][:, None, :]
+    s = xt @ geo.normals.transpose(1, 2) + geo.plane_offsets[:, None, :]        # (L, P, N, F)
+    sp, face = s.max(dim=-1)                                                    # (L, P, N)
+    d, part = sp.min(dim=-2)                                                    # (L, N)
+    d = torch.where(geo.valid, d, torch.full_like(d, float("inf"))).reshape(flat, r, k)
+    dist, near = d.min(dim=-1)                                                  # (L, R)
+    li = torch.arange(flat)[:, None]
+    n_idx = torch.arange(r) * k + near
+    p_star = part[li, n_idx]
+    f_star = face[li, p_star, n_idx]
+    n_local = geo.normals[p_star, f_star]                                       # (L, R, 3)
+    r_part = rp[li, p_star]                                                     # (L, R, 3, 3)
+    normal = (r_part @ n_local[..., None])[..., 0]
+    normal = torch.where(torch.isfinite(dist)[..., None], normal, torch.zeros_like(normal))
+    return dist, normal
+
+
+def _scaled(dist: torch.Tensor, height) -> torch.Tensor:
+    x = dist / height * CF.DISTANCE_SCALE
+    return torch.nan_to_num(x, posinf=1.0, neginf=-1.0).clamp(-1.0, 1.0)
+
+
+@torch.no_grad()
+def batch_features(q_target: torch.Tensor, char_B: Sequence[int], q_source: torch.Tensor, char_A: Sequence[int],
+                   geometries: Sequence[TorchContactGeometry | None], source_known: torch.Tensor | None = None
+                   ) -> torch.Tensor:
+    """(B, T, NUM_FEATURES) features of a batch: ``q_target`` (B, T, 22, 4) on the targets
+    ``char_B`` (character indices into ``geometries``), the source's ``q_source`` on ``char_A``.
+    ``source_known`` (B,) bool: samples whose source body the networks may see (the others get
+    the unknown-source features, as a motion without a performer mesh would)."""
+    b, t = q_target.shape[:2]
+    nr = len(CF.REGIONS)
+    out = torch.zeros(b, t, CF.NUM_FEATURES)
+    out[..., :nr] = 1.0
+    char_A, char_B = np.asarray(char_A), np.asarray(char_B)
+    known = torch.ones(b, dtype=torch.bool) if source_known is None else source_known.bool()
+    for c in np.unique(char_B):
+        geo = geometries[int(c)]
+        if geo is None:
+            continue
+        idx = torch.as_tensor(np.flatnonzero(char_B == c))
+        d, n = region_distances(geo, q_target[idx].reshape(-1, skeleton.NUM_JOINTS, 4))
+        out[idx, :, :nr] = _scaled(d, geo.height).reshape(len(idx), t, nr)
+        out[idx, :, nr:nr * 4] = n.reshape(len(idx), t, nr * 3)
+    for c in np.unique(char_A):
+        geo = geometries[int(c)]
+        if geo is None:
+            continue
+        sel = torch.as_tensor(char_A == c) & known
+        idx = torch.nonzero(sel).flatten()
+        if not len(idx):
+            continue
+        d, _ = region_distances(geo, q_source[idx].reshape(-1, skeleton.NUM_JOINTS, 4))
+        out[idx, :, nr * 4:nr * 4 + CF.SOURCE_REGIONS] = _scaled(d[:, :CF.SOURCE_REGIONS], geo.height).reshape(
+            len(idx), t, CF.SOURCE_REGIONS)
+        out[idx, :, -1] = 1.0
+    return out
