@@ -83,8 +83,8 @@ def test_distances_are_exact_inside_and_a_lower_bound_outside(geo, character):
     ref = reference_signed(geo, character, q)
     assert (ref < 0).any() and (ref > 0).any(), "the poses should put some hands inside the torso"
     inside = ref < 0
-    np.testing.assert_allclose(d[inside], ref[inside], atol=1e-9)
-    assert (d[~inside] > -1e-9).all() and (d[~inside] <= ref[~inside] + 1e-9).all()
+    np.testing.assert_allclose(d[inside], ref[inside], atol=1e-6)
+    assert (d[~inside] > -1e-6).all() and (d[~inside] <= ref[~inside] + 1e-6).all()
     # close to the body the plane distance is a good estimate of the true one
     near = (ref > 0) & (ref < 0.03)
     if near.any():
@@ -102,7 +102,7 @@ def test_a_hand_folded_into_the_belly_is_inside_and_its_normal_points_out(geo, c
     ref = reference_signed(geo, character, q)
     hand = CF.REGIONS.index("left_hand")
     assert ref[0, hand] > 0 and ref[-1, hand] < 0
-    np.testing.assert_allclose(d[ref[:, hand] < 0, hand], ref[ref[:, hand] < 0, hand], atol=1e-9)
+    np.testing.assert_allclose(d[ref[:, hand] < 0, hand], ref[ref[:, hand] < 0, hand], atol=1e-6)
     # while inside, the body's outward normal at the hand points away from the torso's axis
     world, pos = kinematics.forward_kinematics(q, character.offsets, root_position=np.zeros((12, 3)))
     last = -1
@@ -118,7 +118,7 @@ def test_distances_do_not_depend_on_the_root_and_normals_turn_with_it(geo):
     q2[:, 0] = Q.multiply(turn, q[:, 0])
     d1, n1 = CF.region_distances(geo, q)
     d2, n2 = CF.region_distances(geo, q2)
-    np.testing.assert_allclose(d1, d2, atol=1e-9)
+    np.testing.assert_allclose(d1, d2, atol=1e-6)
     np.testing.assert_allclose(n2, Q.rotate(turn, n1), atol=1e-9)
 
 

@@ -54,6 +54,7 @@ POINTS_PER_REGION = 16
 HULL_POINTS = 48
 DISTANCE_SCALE = 10.0
 _PAD_OFFSET = -1.0e3  # padded planes: normal 0, offset −1000 m, never the largest
+_CHUNK_POSES = 256  # poses per pass (keeps the per-part plane distances cache-sized)
 
 
 def farthest_points(points, count: int) -> np.ndarray:
@@ -147,6 +148,28 @@ def region_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.nd
         return np.full(lead + (r_count,), np.inf), np.zeros(lead + (r_count, 3))
     flat = int(np.prod(lead, dtype=np.int64))
     q = q.reshape(flat, skeleton.NUM_JOINTS, 4)
+    dist = np.empty((flat, r_count))
+    normal = np.empty((flat, r_count, 3))
+    for start in range(0, flat, _CHUNK_POSES):
+        sl = slice(start, start + _CHUNK_POSES)
+        dist[sl], normal[sl] = _region_distances(geo, q[sl])
+    return dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3))
+
+
+def _planes(geo: ContactGeometry) -> np.ndarray:
+    """(P, 4, F) float32 plane equations [n; o] of the hull faces (cached on the geometry)."""
+    cached = getattr(geo, "_planes32", None)
+    if cached is None:
+        cached = np.concatenate([geo.normals.transpose(0, 2, 1), geo.plane_offsets[:, None, :]], axis=1)
+        cached = np.ascontiguousarray(cached, dtype=np.float32)
+        object.__setattr__(geo, "_planes32", cached)
+    return cached
+
+
+def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`region_distances` of (L, 22, 4) poses: (L, R), (L, R, 3)."""
+    flat = len(q)
+    r_count, k = geo.points.shape[:2]
     world, pos = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((flat, 3)))
     rot = Q.to_matrix(world)                                                    # (L, 22, 3, 3)
     trans = pos - (rot @ geo.tpose_positions[..., None])[..., 0]               # (L, 22, 3)
@@ -155,26 +178,33 @@ def region_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.nd
     blended = wts @ affine                                                     # (L, N, 12)
     pts = geo.points.reshape(-1, 3)
     x = (blended[..., :9].reshape(flat, -1, 3, 3) @ pts[..., None])[..., 0] + blended[..., 9:]   # (L, N, 3)
-    pj = geo.part_joints
-    rp = rot[:, pj]                                                            # (L, P, 3, 3)
-    # x_T = R_jᵀ (x − P_j) + P^T_j in each part's T-pose frame (row vectors: (x − P_j) R_j)
-    y = x[:, None] - pos[:, pj, None, :]                                       # (L, P, N, 3)
-    xt = y @ rp + geo.tpose_positions[pj][:, None, :]
-    s = xt @ geo.normals.transpose(0, 2, 1) + geo.plane_offsets[:, None, :]    # (L, P, N, F)
-    face = s.argmax(axis=-1)                                                   # (L, P, N)
-    sp = np.take_along_axis(s, face[..., None], axis=-1)[..., 0]               # (L, P, N)
-    part = sp.argmin(axis=-2)                                                  # (L, N)
-    d = np.take_along_axis(sp, part[:, None, :], axis=-2)[:, 0, :]             # (L, N)
+    # per part: the points in the part's T-pose frame, x_T = R_jᵀ (x − P_j) + P^T_j (row vectors:
+    # (x − P_j) R_j), and the largest plane distance over its faces; the body = the nearest part
+    d = np.full((flat, r_count * k), np.inf)
+    part = np.zeros((flat, r_count * k), dtype=np.int64)
+    planes = _planes(geo)
+    for p, j in enumerate(geo.part_joints):
+        xt = ((x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]).reshape(-1, 3)
+        xh = np.empty((len(xt), 4), dtype=np.float32)  # homogeneous, float32: one product per part
+        xh[:, :3] = xt
+        xh[:, 3] = 1.0
+        sp = (xh @ planes[p]).max(axis=-1).reshape(flat, -1).astype(np.float64)
+        closer = sp < d
+        d = np.where(closer, sp, d)
+        part = np.where(closer, p, part)
     d = np.where(geo.point_valid.reshape(-1), d, np.inf).reshape(flat, r_count, k)
     near = d.argmin(axis=-1)                                                   # (L, R)
-    dist = np.take_along_axis(d, near[..., None], axis=-1)[..., 0].reshape(lead + (r_count,))
+    dist = np.take_along_axis(d, near[..., None], axis=-1)[..., 0]
+    # the outward normal at each region's nearest point: its nearest part's most distant face plane
     li = np.arange(flat)[:, None]
-    n_idx = np.arange(r_count) * k + near.reshape(flat, r_count)               # (L, R) nearest point
-    p_star = part.reshape(flat, -1)[li, n_idx]                                 # (L, R) its part
-    f_star = face.reshape(flat, geo.num_parts, -1)[li, p_star, n_idx]          # (L, R) that part's face
-    n_local = geo.normals[p_star, f_star]                                      # (L, R, 3)
-    r_part = rp.reshape(flat, geo.num_parts, 3, 3)[li, p_star]                 # (L, R, 3, 3)
-    normal = np.einsum("lrab,lrb->lra", r_part, n_local).reshape(lead + (r_count, 3))
+    n_idx = np.arange(r_count) * k + near                                      # (L, R) point index
+    p_star = part[li, n_idx]                                                   # (L, R)
+    j_star = geo.part_joints[p_star]
+    r_part = rot[li, j_star]                                                   # (L, R, 3, 3)
+    xt = ((x[li, n_idx] - pos[li, j_star])[..., None, :] @ r_part)[..., 0, :] + geo.tpose_positions[j_star]
+    s = np.einsum("lra,lrfa->lrf", xt, geo.normals[p_star]) + geo.plane_offsets[p_star]
+    n_local = np.take_along_axis(geo.normals[p_star], s.argmax(axis=-1)[..., None, None], axis=-2)[..., 0, :]
+    normal = (r_part @ n_local[..., None])[..., 0]
     normal = np.where(np.isfinite(dist)[..., None], normal, 0.0)
     return dist, normal
 
