@@ -97,6 +97,19 @@ def test_cli_writes_results_tables_and_plots(bench_inputs, tmp_path, bandai_clip
     assert "| copy |" in md and "Pen. %" in md
     for png in ("penetration_by_limb.png", "left_hand_height.png", "contact_sheet.png"):
         assert (out / png).stat().st_size > 1000
+    # a second run of another method on the same protocol, then one table of both (merge only)
+    out2 = tmp_path / "bench_optim"
+    common = ["--motions", str(bandai_clip("dataset-1_bye_feminine_001.bvh")), "--characters", *map(str, files),
+              "--pairs", str(pairs), "--max-windows", "1", "--frame-step", "10", "--quiet", "--no-render"]
+    assert main(["bench", *common, "--methods", "copy_raw_root", "--out", str(out2)]) == 0
+    both = tmp_path / "both"
+    assert main(["bench", "--methods", "none", "--merge", str(out / "results.json"), str(out2 / "results.json"),
+                 "--out", str(both)]) == 0
+    merged = json.loads((both / "results.json").read_text())
+    assert set(merged["methods"]) == {"copy", "copy_raw_root"}
+    assert merged["methods"]["copy"] == res["methods"]["copy"]
+    assert "| copy_raw_root |" in (both / "results.md").read_text()
+    assert main(["bench", "--methods", "none", "--out", str(both)]) == 1
 
 
 def test_optim_baseline_improves_on_copy(bench_inputs):

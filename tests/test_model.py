@@ -108,7 +108,8 @@ def test_parameter_counts():
     assert counts["gate"] == 512_790
     cpu = R2ET(preset_config("cpu")).parameter_counts()
     assert cpu["skeleton_module"] == 153_924
-    assert cpu["total"] == 496_386
+    assert cpu["total"] == 510_978
+    assert cpu["shape_module"] == 194_088 and cpu["gate"] == 162_966
     assert count_parameters(Discriminator()) == 27_569
 
 

@@ -217,7 +217,7 @@ def test_sign_of_input_does_not_matter_and_frames_are_independent(cpu_model):
     assert np.allclose(flipped["q_sem"], -a["q_sem"], atol=1e-12)
     assert np.allclose(flipped["w"], a["w"], atol=1e-12)
     one = net.forward(q[:1, 2:3], ga[:1], gb[:1], pa[:1], pb[:1])
-    assert np.allclose(one["q_shape"][0, 0], a["q_shape"][0, 2], atol=1e-12)
+    assert np.allclose(one["q_shape"][0, 0], a["q_shape"][0, 2], atol=1e-6)  # float32: BLAS blocking differs with the batch size
     with pytest.raises(ValueError, match="q_A"):
         net.forward(q[0], ga, gb, pa, pb)
     with pytest.raises(ValueError, match="gamma_B"):
@@ -558,7 +558,10 @@ def test_contact_methods_agree_with_and_without_a_performer_body(tmp_path):
 
 
 def test_files_without_the_contact_field_have_no_contact_inputs(tmp_path):
-    model = random_model("cpu", seed=6)
+    cfg = preset_config("cpu")
+    cfg.contact_features = False
+    torch.manual_seed(6)
+    model = R2ET(cfg, real_normalization(1)).eval()
     good = export_numpy(tmp_path / "m.npz", model)
     data = json.loads(str(np.load(good)["__config__"]))
     data.pop("contact_features", None)

@@ -102,6 +102,28 @@ def merge_results(results: dict, earlier: dict) -> dict:
     return merged
 
 
+def _merge_only(args) -> int:
+    """``--methods none --merge A B ...``: one table from runs of the same protocol (the first
+    run's protocol and traces win on ties), without evaluating anything."""
+    if not args.merge:
+        print("error: --methods none needs --merge with at least one results.json", file=sys.stderr)
+        return 1
+    try:
+        runs = [json.loads(Path(p).read_text()) for p in args.merge]
+        results = runs[0]
+        for earlier in runs[1:]:
+            results = merge_results(results, earlier)
+    except (OSError, ValueError) as exc:
+        print(f"error: --merge: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 1
+    runner.write_json(results, args.out)
+    (args.out / "results.md").write_text(report.markdown(results))
+    report.plots(results, args.out)
+    print(report.table(results))
+    print(f"wrote {args.out / 'results.json'}, results.md and plots (merged {len(runs)} runs)")
+    return 0
+
+
 def _set_threads(threads: int) -> None:
     import importlib.util
 
@@ -131,14 +153,17 @@ def main(argv=None) -> int:
                     help=f"mesh measures on every N-th frame (default 2; with --split {VAL_PROTOCOL['frame_step']})")
     ap.add_argument("--weights", type=Path, default=None,
                     help="R²ET weights (.pt, or .npz for numpy) for r2et, r2et_wo_gw, r2et_wo_w (default: models/)")
-    ap.add_argument("--merge", type=Path, default=None,
-                    help="results.json of an earlier run with the same protocol: its methods join this table")
+    ap.add_argument("--merge", type=Path, nargs="+", default=None,
+                    help="results.json of earlier runs with the same protocol: their methods join this table"
+                         " (with --methods none: only merge them, e.g. runs of single methods made in parallel)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered contact sheet")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
+    if args.methods.strip() == "none":
+        return _merge_only(args)
     try:
         _set_threads(args.threads)
         if args.weights is not None:
@@ -168,7 +193,8 @@ def main(argv=None) -> int:
         results["weights"] = str(args.weights)
     if args.merge is not None:
         try:
-            results = merge_results(results, json.loads(Path(args.merge).read_text()))
+            for earlier in args.merge:
+                results = merge_results(results, json.loads(Path(earlier).read_text()))
         except (OSError, ValueError) as exc:
             print(f"error: --merge: {str(exc).splitlines()[0]}", file=sys.stderr)
             return 1

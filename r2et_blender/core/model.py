@@ -228,7 +228,7 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
 PRESETS: dict[str, R2ETConfig] = {
     # Reference sizes: ΔF_s 445,892 parameters, ΔF_g 499,752, F_w 512,790 (1,458,434 in all).
     "paper": R2ETConfig(),
-    # CPU-sized: ΔF_s 153,924, ΔF_g 184,360, F_w 158,102 (496,386 in all; ~2 MB float32).
+    # CPU-sized: ΔF_s 153,924, ΔF_g 194,088, F_w 162,966 (510,978 in all; ~2 MB float32).
     "cpu": R2ETConfig(
         name="cpu",
         q_token=64, q_width=128, q_heads=4, q_mlp=256,
@@ -241,6 +241,10 @@ PRESETS: dict[str, R2ETConfig] = {
         # (skeleton_residual="identity" fitted the training pairs better, −11 % against Copy instead
         # of −7 %, but was worse than Copy on the validation split, +8 % instead of −3 %.)
         shape_dropout=0.0,
+        # The limb MLPs and the gate also see where the hands and forearms are relative to the body
+        # (core/contact_features.py): without it they could not tell a hand resting on the belly from
+        # one sinking into it, and either left every arm alone or pushed every arm out.
+        contact_features=True,
     ),
 }
 

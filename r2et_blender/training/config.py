@@ -340,8 +340,11 @@ def _cpu() -> TrainConfig:
         # smallest with the hand resting on the body. Arm gradient factor: at 1.0 the arm MLPs
         # barely moved (penetration −4 % after 2 epochs), at 0 (the reference) they pushed the
         # arms far out (penetration −92 %, contact error ×3.8, after 3 epochs); 0.3 in between.
+        # With the contact features (model preset) the arm MLPs can tell touching hands from sinking
+        # ones, and the full attraction gradient works best (8 windows × 3 pairs after 5 epochs:
+        # factor 1.0 penetration −71 %, contact −53 % against Copy; factor 0.3 −84 % and −12 %).
         attract_to_arms=True,
-        attract_arm_factor=0.3,
+        attract_arm_factor=1.0,
         attract_nearest=True,
         attract_two_sided=True,
         dead_zones=(0.0, 0.0, 10.0, 15.0),

@@ -33,6 +33,7 @@ class TorchContactGeometry:
         self.part_joints = torch.as_tensor(geo.part_joints, dtype=torch.long)
         self.normals = torch.as_tensor(geo.normals, **f)
         self.plane_offsets = torch.as_tensor(geo.plane_offsets, **f)
+        self.planes = torch.cat((self.normals.transpose(1, 2), self.plane_offsets[:, None, :]), dim=1)  # (P, 4, F)
 
     @property
     def num_parts(self) -> int:
@@ -56,21 +57,29 @@ def region_distances(geo: TorchContactGeometry, q: torch.Tensor, offsets: torch.
     affine = torch.cat((rot.flatten(-2), trans), dim=-1)                        # (L, 22, 12)
     blended = geo.weights @ affine                                              # (L, N, 12)
     x = (blended[..., :9].unflatten(-1, (3, 3)) @ geo.points[..., None])[..., 0] + blended[..., 9:]
-    pj = geo.part_joints
-    rp = rot[:, pj]                                                             # (L, P, 3, 3)
-    y = x[:, None] - pos[:, pj, None, :]
-    xt = y @ rp + geo.tpose[pj][:, None, :]
-    s = xt @ geo.normals.transpose(1, 2) + geo.plane_offsets[:, None, :]        # (L, P, N, F)
-    sp, face = s.max(dim=-1)                                                    # (L, P, N)
-    d, part = sp.min(dim=-2)                                                    # (L, N)
+    # per part: the points in its T-pose frame (row vectors: (x − P_j) R_j + P^T_j) and the
+    # largest plane distance over its faces; the body = the nearest part
+    d = torch.full(x.shape[:2], float("inf"))
+    part = torch.zeros(x.shape[:2], dtype=torch.long)
+    ones = x.new_ones(x.shape[:2] + (1,))
+    for p in range(geo.num_parts):
+        j = int(geo.part_joints[p])
+        xt = (x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose[j]
+        sp = (torch.cat((xt, ones), dim=-1) @ geo.planes[p]).amax(dim=-1)           # (L, N)
+        closer = sp < d
+        d = torch.where(closer, sp, d)
+        part = torch.where(closer, torch.full_like(part, p), part)
     d = torch.where(geo.valid, d, torch.full_like(d, float("inf"))).reshape(flat, r, k)
     dist, near = d.min(dim=-1)                                                  # (L, R)
+    # the outward normal at each region's nearest point: its part's most distant face plane
     li = torch.arange(flat)[:, None]
     n_idx = torch.arange(r) * k + near
-    p_star = part[li, n_idx]
-    f_star = face[li, p_star, n_idx]
-    n_local = geo.normals[p_star, f_star]                                       # (L, R, 3)
-    r_part = rp[li, p_star]                                                     # (L, R, 3, 3)
+    p_star = part[li, n_idx]                                                    # (L, R)
+    j_star = geo.part_joints[p_star]
+    r_part = rot[li, j_star]                                                    # (L, R, 3, 3)
+    xt = ((x[li, n_idx] - pos[li, j_star])[..., None, :] @ r_part)[..., 0, :] + geo.tpose[j_star]
+    s = (geo.normals[p_star] @ xt[..., None])[..., 0] + geo.plane_offsets[p_star]   # (L, R, F)
+    n_local = geo.normals[p_star].gather(-2, s.argmax(-1)[..., None, None].expand(flat, r, 1, 3))[..., 0, :]
     normal = (r_part @ n_local[..., None])[..., 0]
     normal = torch.where(torch.isfinite(dist)[..., None], normal, torch.zeros_like(normal))
     return dist, normal
