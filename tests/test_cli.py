@@ -18,6 +18,12 @@ import pytest
 
 from test_file_formats import CLIP, FPS, error_lines, run_cli, save_character, stderr_lines, write_scene
 
+
+def bundled_weights() -> bool:
+    """Whether trained R²ET weights ship in models/ (then `auto` is R²ET, else Copy)."""
+    models = Path(__file__).resolve().parents[1] / "models"
+    return (models / "r2et_cpu.pt").is_file() or (models / "r2et_cpu.npz").is_file()
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -281,7 +287,8 @@ def test_subprocess_batch(inputs, tmp_path):
     assert "Traceback" not in proc.stderr  # Blender's traceback of the failed importer: stdout
     others = [ln for ln in stderr_lines(proc.stderr) if not ln.startswith("error:")]
     # Besides the error: the progress bar and one summary line per written file.
-    assert all("clip" in ln or ln.startswith("short_bye.bvh: copy:") for ln in others), proc.stderr
+    auto = "r2et" if bundled_weights() else "copy"  # what `auto` picks in a fresh process
+    assert all("clip" in ln or ln.startswith(f"short_bye.bvh: {auto}:") for ln in others), proc.stderr
 
 
 def test_saved_and_edited_mapping_is_reused(tmp_path, bandai_clip, capsys):
@@ -482,8 +489,11 @@ def test_balance_errors_are_one_line_and_write_nothing(inputs, random_r2et_npz, 
     out = tmp_path / "out"
     base = ["-s", inputs.short, "-t", inputs.character, "-o", out / "r.blend", "--fps", FPS, "-q"]
     w = ["--weights", random_r2et_npz]
-    cases = [
+    methods.set_backend("auto")  # the bundled weights, if any
+    cases = [] if bundled_weights() else [
         (["--strength", "0.5"], "no R²ET weights yet: using Copy"),  # auto without weights: Copy
+    ]
+    cases += [
         (["--strength", "1.5", *w], "--strength must be between 0 and 1"),
         (["--strength", "-0.1", *w], "--strength must be between 0 and 1"),
         (["--strength", "abc", *w], "--strength must be a number"),
@@ -501,7 +511,7 @@ def test_balance_errors_are_one_line_and_write_nothing(inputs, random_r2et_npz, 
         (["--weights", spec("w.txt", "")], "no R²ET weights file (.pt"),
         (["--backend", "torch", *w], "runs on the numpy backend"),
     ]
-    methods.set_backend("auto")  # no weights (none ship in the tests)
+    methods.set_backend("auto")
     try:
         for extra, words in cases:
             code = run_cli("retarget", *base, *extra)

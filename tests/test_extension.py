@@ -153,7 +153,8 @@ def test_retarget_with_arguments(user_scene):
     first = _check_retarget(s, method="copy_raw_root", previous="HeroIdle")
     # Again, with the panel's default method: the first result is kept in turn.
     assert bpy.ops.r2et.retarget(source=s["source"].name, target=s["target"].name) == {"FINISHED"}
-    second = _check_retarget(s, method="copy", previous=first.name)
+    auto = "r2et" if any((REPO_ROOT / "models" / n).is_file() for n in ("r2et_cpu.pt", "r2et_cpu.npz")) else "copy"
+    second = _check_retarget(s, method=auto, previous=first.name)
     assert second != first and "HeroIdle" in bpy.data.actions
 
 

@@ -3,7 +3,9 @@
 Every file is made in temporary folders: target characters exported from ``rigs.build_character``
 through Blender's own exporters, source motion from a real Bandai Namco clip (``bandai_clip``) or
 from the command line's own outputs. Results are re-imported with the project's importer and
-compared, by time, with the source clip: world bone directions, root translation, duration.
+compared, by time, with the source clip: world bone directions, root translation, duration. The
+runs use Copy (``-m copy``), whose bone directions equal the source's, so any difference is the
+file path's.
 
 The command line runs in-process (``r2et_blender.cli.main``) with ``--fps 10`` (a sample every
 0.1 s) to stay fast; ``test_cli.py`` runs it once as a real subprocess.
@@ -209,7 +211,7 @@ def retargeted(clip, characters, tmp_path_factory):
         if fmt not in cache:
             out = d / f"bye_mixamo.{fmt}"
             assert run_cli("retarget", "--source", clip, "--target", characters.glb, "--out", out,
-                           "--fps", FPS, "-q") == 0
+                           "--fps", FPS, "-m", "copy", "-q") == 0
             assert out.is_file()
             cache[fmt] = out
         return cache[fmt]
@@ -225,7 +227,7 @@ def test_blend_output_has_new_action_and_keeps_old_one(clip, characters, clip_sa
     import bpy
 
     out = tmp_path / "bye_rigify.blend"
-    assert run_cli("retarget", "-s", clip, "-t", characters.blend, "-o", out, "--fps", FPS, "-q") == 0
+    assert run_cli("retarget", "-s", clip, "-t", characters.blend, "-o", out, "--fps", FPS, "-m", "copy", "-q") == 0
     bpy.ops.wm.open_mainfile(filepath=str(out))
     assert scene_fps() == pytest.approx(30.0, abs=1e-3)  # the clip's rate
     arm = bpy.data.objects["rigify_A"]
@@ -271,7 +273,7 @@ def test_bvh_output_is_y_up(retargeted):
 def test_target_formats(clip, characters, clip_samples, tmp_path, target):
     out = tmp_path / f"out_{target}.glb"
     assert run_cli("retarget", "-s", clip, "-t", getattr(characters, target), "-o", out,
-                   "--fps", FPS, "-q") == 0
+                   "--fps", FPS, "-m", "copy", "-q") == 0
     arm = import_armature(out)
     check_motion(joint_positions(arm, TIMES), clip_samples.pos, f"{target} target")
 
@@ -310,7 +312,7 @@ def test_source_formats(retargeted, characters, clip_samples, tmp_path, source):
 
     src = retargeted(source)
     out = tmp_path / f"from_{source}.blend"
-    assert run_cli("retarget", "-s", src, "-t", characters.fbx, "-o", out, "--fps", FPS, "-q") == 0
+    assert run_cli("retarget", "-s", src, "-t", characters.fbx, "-o", out, "--fps", FPS, "-m", "copy", "-q") == 0
     bpy.ops.wm.open_mainfile(filepath=str(out))
     arm = bpy.data.objects["ue_A"]
     action = arm.animation_data.action

@@ -291,7 +291,8 @@ def _dataclass_from(cls, value: Any, what: str):
 
 
 STEP_SECONDS: dict[str, dict[int, dict[int, tuple[float, int]]]] = {
-    "cpu": {2: {1: (0.30, 16), 2: (0.40, 16)}, 1: {1: (0.42, 16), 2: (0.60, 16)}},
+    # stage 2 of cpu with the contact features (computed per batch for targets and sources)
+    "cpu": {2: {1: (0.30, 16), 2: (0.90, 16)}, 1: {1: (0.42, 16), 2: (1.30, 16)}},
     "paper": {2: {1: (1.18, 32), 2: (0.46, 16)}, 1: {1: (1.65, 32), 2: (0.65, 16)}},
 }
 """Measured seconds per training step (and the batch size measured) on the project's 2-core
@@ -314,8 +315,8 @@ def _cpu() -> TrainConfig:
     return TrainConfig(
         preset="cpu",
         model=preset_config("cpu").to_dict(),
-        # 4800 + 2400 steps: ≈ 40 min with 2 threads on the idle machine, ≈ 58 min with 1 thread
-        # (see STEP_SECONDS): a ≥ 20 min margin on the 90-minute budget either way.
+        # 4800 + 2400 steps: ≈ 60 min with 2 threads on the idle machine, ≈ 86 min with 1 thread
+        # (see STEP_SECONDS; stage 2 computes the contact features of every batch).
         stage1=StageConfig(epochs=16, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=11),
         stage2=StageConfig(epochs=8, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=6),
         # With 10 training characters the skeleton-aware module memorised them: on unseen ones its

@@ -35,7 +35,7 @@ def bench_table(results: dict, group: str = "all") -> str:
     return "\n".join(lines)
 
 
-def card(meta: dict, config: dict, results: dict | None, weights: Path) -> str:
+def card(meta: dict, config: dict, results: dict | None, weights: Path, note: str | None = None) -> str:
     td = meta.get("training_data", {})
     minutes = meta.get("training_seconds", 0) / 60
     stage = meta.get("stage_seconds", {})
@@ -61,6 +61,8 @@ def card(meta: dict, config: dict, results: dict | None, weights: Path) -> str:
         f"`python -m r2et_blender train --preset {meta.get('train_config', {}).get('preset', 'cpu')} --out runs/r2et_cpu` "
         "(seeded; `--resume` continues an interrupted run).", "",
     ]
+    if note:
+        out[-1:-1] = [f"- Provenance: {note}"]
     if results is not None:
         out += ["## Validation benchmark", "",
                 f"Unseen characters × unseen motions: {results['windows']} windows of 120 frames from `dataset-1-subset`, "
@@ -76,12 +78,14 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", type=Path, required=True)
     ap.add_argument("--bench", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--note", default=None, help="a provenance line for the card (how these weights were made)")
     args = ap.parse_args(argv)
     from ..core.model_io import load_model
 
     model, config, meta = load_model(args.weights)
     results = json.loads(args.bench.read_text()) if args.bench else None
-    text = card(meta, config.to_dict() if hasattr(config, "to_dict") else dict(config), results, args.weights)
+    text = card(meta, config.to_dict() if hasattr(config, "to_dict") else dict(config), results, args.weights,
+                args.note)
     out = args.out or args.weights.parent / "README.md"
     out.write_text(text)
     print(f"wrote {out}")
