@@ -66,24 +66,26 @@ def shapes(motion: Motion, character: Character, source_shape, phi_mean: np.ndar
     return np.asarray(phi_mean, dtype=np.float64), phi_b
 
 
-_GEOMETRY_CACHE: dict[tuple, "contact_features.ContactGeometry"] = {}
+_GEOMETRY_CACHE: dict[tuple, tuple] = {}
 
 
 def contact_geometry(character: Character):
     """The character's :class:`.contact_features.ContactGeometry` (None without a mesh), cached
-    for the last few characters (keyed by the identity of its arrays)."""
+    for the last few characters, keyed by the identity of its arrays (the cache holds them, so an
+    identity cannot be reused by other arrays while its entry lives)."""
     if not character.has_mesh:
         return None
     from . import contact_features
 
-    key = (id(character.vertices), id(character.weights), id(character.offsets), character.vertices.shape)
-    geo = _GEOMETRY_CACHE.get(key)
-    if geo is None:
+    arrays = (character.vertices, character.weights, character.offsets)
+    key = tuple(id(a) for a in arrays)
+    hit = _GEOMETRY_CACHE.get(key)
+    if hit is None:
         geo = contact_features.geometry(character.offsets, character.vertices, character.weights)
         if len(_GEOMETRY_CACHE) >= 8:
             _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
-        _GEOMETRY_CACHE[key] = geo
-    return geo
+        hit = _GEOMETRY_CACHE[key] = (geo, arrays)
+    return hit[0]
 
 
 class ContactInputs:
