@@ -90,6 +90,9 @@ def test_distances_are_exact_inside_and_a_lower_bound_outside(geo, character):
     if near.any():
         assert np.abs(d[near] - ref[near]).max() < 0.02
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-9)
+    hands_d, hands_n = CF.region_distances(geo, q, regions=2)     # the source's regions only
+    np.testing.assert_array_equal(hands_d, d[:, :2])
+    np.testing.assert_array_equal(hands_n, n[:, :2])
 
 
 def test_a_hand_folded_into_the_belly_is_inside_and_its_normal_points_out(geo, character):

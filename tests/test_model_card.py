@@ -14,7 +14,7 @@ def _row(pen, contact):
 def test_card_states_licence_numbers_and_provenance(tmp_path: Path):
     weights = tmp_path / "r2et_cpu.pt"
     weights.write_bytes(b"x" * 2000)
-    meta = {"name": "R²ET (cpu preset)", "training_seconds": 3600.0, "stage_seconds": {"1": 1500.0, "2": 2100.0},
+    meta = {"name": "R²ET (cpu preset)", "training_seconds": 3600.0, "stage_seconds": {"stage1": 1500.0, "stage2": 2100.0},
             "training_data": {"clips": 10, "frames": 1000, "windows": 50, "characters": ["a", "b"]},
             "train_config": {"preset": "cpu"}, "stages": [1, 2], "steps": 7200, "torch_threads": 2}
     results = {"windows": 28, "pairs": [["a", "b"]] * 42, "pairs_per_window": 6, "frame_step": 4,

@@ -31,7 +31,7 @@ multiplied by :data:`DISTANCE_SCALE` and clipped to [−1, 1] (±17 cm on a 1.7 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -136,11 +136,15 @@ def geometry(offsets, vertices, weights) -> ContactGeometry:
                            hulls)
 
 
-def region_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.ndarray]:
+def region_distances(geo: ContactGeometry, rotations, regions: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance (metres, negative inside) of each region's nearest sample point to the
     body and the body's outward normal there (world frame), for local ``rotations`` (..., 22, 4)
     on ``geo``'s skeleton with the root at the origin: ((..., R), (..., R, 3)). A region without
-    samples, or a character without body parts, gives +inf and a zero normal."""
+    samples, or a character without body parts, gives +inf and a zero normal. ``regions``: only
+    the first that many of :data:`REGIONS` (the same values, less work)."""
+    if regions is not None and regions < len(geo.points):
+        geo = replace(geo, points=geo.points[:regions], point_weights=geo.point_weights[:regions],
+                      point_valid=geo.point_valid[:regions])
     q = np.asarray(rotations, dtype=np.float64)
     lead = q.shape[:-2]
     r_count, k = geo.points.shape[:2]
@@ -236,7 +240,7 @@ def features(target: ContactGeometry, q_target, source: ContactGeometry | None =
     td, tn = region_distances(target, q_target)
     sd = None
     if source is not None and q_source is not None:
-        sd = region_distances(source, q_source)[0]
+        sd = region_distances(source, q_source, SOURCE_REGIONS)[0]
     return assemble(td, tn, target.height, sd, source.height if source is not None else 1.0)
 
 

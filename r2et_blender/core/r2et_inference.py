@@ -106,7 +106,8 @@ class ContactInputs:
             else:
                 from . import contact_features
 
-                self._source = (contact_features.region_distances(geo, self.q_source)[0], geo.height)
+                self._source = (contact_features.region_distances(geo, self.q_source, contact_features.SOURCE_REGIONS)[0],
+                                geo.height)
         return self._source
 
     def chunk(self, start: int) -> Callable[[np.ndarray], np.ndarray]:

@@ -35,6 +35,14 @@ def bench_table(results: dict, group: str = "all") -> str:
     return "\n".join(lines)
 
 
+def _stage_seconds(stage_seconds: dict, n: int) -> float:
+    """A stage's seconds from the trainer's ``stage_seconds`` (keys ``stage1``; older ``1``)."""
+    for key in (f"stage{n}", str(n), n):
+        if key in stage_seconds:
+            return float(stage_seconds[key])
+    return 0.0
+
+
 def card(meta: dict, config: dict, results: dict | None, weights: Path, note: str | None = None) -> str:
     td = meta.get("training_data", {})
     minutes = meta.get("training_seconds", 0) / 60
@@ -54,7 +62,7 @@ def card(meta: dict, config: dict, results: dict | None, weights: Path, note: st
         f"- Preset `{meta.get('train_config', {}).get('preset', '?')}`; model widths in the config below; "
         f"{meta.get('steps', '?')} steps in stages {', '.join(map(str, meta.get('stages', [])))}.",
         f"- Training time: {minutes:.1f} min on this project's 2-core CPU machine "
-        f"(stage 1 {stage.get('1', stage.get(1, 0)) / 60:.1f} min, stage 2 {stage.get('2', stage.get(2, 0)) / 60:.1f} min, "
+        f"(stage 1 {_stage_seconds(stage, 1) / 60:.1f} min, stage 2 {_stage_seconds(stage, 2) / 60:.1f} min, "
         f"{meta.get('torch_threads', '?')} torch threads, torch {meta.get('torch', '?')}).",
         f"- Commit: `{meta.get('git_commit', '?')}`, {meta.get('date', '')}.",
         "- Reproduce: `python -m r2et_blender dataset`, then "
