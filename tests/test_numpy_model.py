@@ -574,3 +574,21 @@ def test_files_without_the_contact_field_have_no_contact_inputs(tmp_path):
     bad = _rewrite(good, tmp_path / "bad.npz", __config__=np.array(json.dumps(data)))
     with pytest.raises(R2ETError, match="contact_features"):
         NumpyR2ET.load(bad)
+
+
+def test_prefetched_contact_inputs_match_and_pass_errors_on():
+    from r2et_blender.core.r2et_inference import ContactInputs
+
+    target, source = synthetic_character(), synthetic_character(seed=4, scale=1.0, arm=1.0)
+    motion = synthetic_motion(12, seed=3, source=source)
+    q_sem = motion.rotations[None, 2:9]
+    plain = ContactInputs(motion, target, motion.rotations).chunk(2)(q_sem)
+    early = ContactInputs(motion, target, motion.rotations)
+    early.prefetch()
+    np.testing.assert_array_equal(early.chunk(2)(q_sem), plain)
+    broken = Character(name="broken", offsets=source.offsets, present=source.present, vertices=source.vertices,
+                       faces=source.faces, weights=source.weights[:, :5])     # not (V, 22)
+    bad = ContactInputs(synthetic_motion(12, seed=3, source=broken), target, motion.rotations)
+    bad.prefetch()
+    with pytest.raises(ValueError, match="weights must have shape"):
+        bad.chunk(0)(q_sem)

@@ -809,7 +809,8 @@ class R2ETMethod(InferenceSettings):
         try:
             with torch.no_grad():
                 return r2et_inference.retarget(self, motion, character, forward,
-                                               model.normalization.phi_mean.detach().cpu().double().numpy())
+                                               model.normalization.phi_mean.detach().cpu().double().numpy(),
+                                               contact_features=bool(model.config.contact_features))
         finally:
             model.train(was_training)
 

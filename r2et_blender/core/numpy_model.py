@@ -651,7 +651,8 @@ class NumpyR2ETMethod(InferenceSettings):
             out = self.model.forward(q, g_a, g_b, p_a, p_b, contact=contact)
             return out["q_sem"], out["q_shape"], out["w"]
 
-        return r2et_inference.retarget(self, motion, character, forward, self.model.phi_mean, backend="numpy")
+        return r2et_inference.retarget(self, motion, character, forward, self.model.phi_mean, backend="numpy",
+                                       contact_features=bool(self.model.config.get("contact_features")))
 
 
 # ============================================================================ registration

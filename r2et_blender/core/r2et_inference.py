@@ -96,6 +96,31 @@ class ContactInputs:
     def __init__(self, motion: Motion, character: Character, q_source: np.ndarray):
         self.motion, self.character, self.q_source = motion, character, q_source
         self._source = None
+        self._thread = None
+        self._error: BaseException | None = None
+
+    def prefetch(self) -> None:
+        """Build both characters' geometry and the source's distances in a background thread,
+        while the skeleton-aware module runs (numpy and torch release the GIL in their kernels);
+        the first chunk's features wait for it."""
+        import threading
+
+        def work():
+            try:
+                contact_geometry(self.character)
+                self._source_distances()
+            except BaseException as exc:  # re-raised in the caller's thread by _wait
+                self._error = exc
+
+        self._thread = threading.Thread(target=work, name="r2et-contact-features", daemon=True)
+        self._thread.start()
+
+    def _wait(self) -> None:
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+            if self._error is not None:
+                raise self._error
 
     def _source_distances(self):
         if self._source is None:
@@ -115,6 +140,7 @@ class ContactInputs:
         def features(q_sem) -> np.ndarray:
             from . import contact_features
 
+            self._wait()
             q = np.asarray(q_sem, dtype=np.float64)
             geo = contact_geometry(self.character)
             if geo is None:
@@ -142,9 +168,11 @@ def smooth_residuals(q_in: np.ndarray, q_sem: np.ndarray, q_shape: np.ndarray, w
 
 
 def retarget(method, motion: Motion, character: Character, forward: Forward, phi_mean: np.ndarray,
-             progress: Callable[[int, int], None] | None = None, **info) -> RetargetResult:
+             progress: Callable[[int, int], None] | None = None, contact_features: bool = False,
+             **info) -> RetargetResult:
     """Run ``forward`` over the motion in chunks of ``method.chunk_frames`` and assemble the result
-    with ``method``'s blend settings (strength, joint_weights, joint_modes, source_shape, name)."""
+    with ``method``'s blend settings (strength, joint_weights, joint_modes, source_shape, name).
+    ``contact_features``: the networks use them (their geometry is then prepared in parallel)."""
     from .methods import scaled_root_trajectory
 
     phi_a, phi_b = shapes(motion, character, method.source_shape, phi_mean)
@@ -161,6 +189,8 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
     step = max(1, int(method.chunk_frames))
     progress = progress or getattr(method, "progress", None)  # (frames done, frames); may raise to stop
     contact = ContactInputs(motion, character, q_in.astype(np.float64))
+    if contact_features and motion.num_frames:
+        contact.prefetch()
     for start in range(0, motion.num_frames, step):
         for key, value in zip(parts, forward(q_in[None, start:start + step], g_a, g_b, p_a, p_b,
                                              contact.chunk(start))):
