@@ -109,19 +109,35 @@ def _merge_only(args) -> int:
         print("error: --methods none needs --merge with at least one results.json", file=sys.stderr)
         return 1
     try:
-        runs = [json.loads(Path(p).read_text()) for p in args.merge]
-        results = runs[0]
-        for earlier in runs[1:]:
-            results = merge_results(results, earlier)
+        first = json.loads(Path(args.merge[0]).read_text())
     except (OSError, ValueError) as exc:
         print(f"error: --merge: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 1
-    runner.write_json(results, args.out)
-    (args.out / "results.md").write_text(report.markdown(results))
-    report.plots(results, args.out)
+    results = _merged(first, args.merge[1:])
+    if results is None:
+        return 1
+    _write_tables(results, args.out)
     print(report.table(results))
-    print(f"wrote {args.out / 'results.json'}, results.md and plots (merged {len(runs)} runs)")
+    print(f"wrote {args.out / 'results.json'}, results.md and plots (merged {len(args.merge)} runs)")
     return 0
+
+
+def _merged(results: dict, paths) -> dict | None:
+    """``results`` with the methods of the runs in ``paths`` added (:func:`merge_results`); None
+    after printing one error line when a file is unreadable or of another protocol."""
+    try:
+        for earlier in paths:
+            results = merge_results(results, json.loads(Path(earlier).read_text()))
+    except (OSError, ValueError) as exc:
+        print(f"error: --merge: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return None
+    return results
+
+
+def _write_tables(results: dict, out: Path) -> None:
+    runner.write_json(results, out)
+    (out / "results.md").write_text(report.markdown(results))
+    report.plots(results, out)
 
 
 def _set_threads(threads: int) -> None:
@@ -192,15 +208,10 @@ def main(argv=None) -> int:
     if args.weights is not None:
         results["weights"] = str(args.weights)
     if args.merge is not None:
-        try:
-            for earlier in args.merge:
-                results = merge_results(results, json.loads(Path(earlier).read_text()))
-        except (OSError, ValueError) as exc:
-            print(f"error: --merge: {str(exc).splitlines()[0]}", file=sys.stderr)
+        results = _merged(results, args.merge)
+        if results is None:
             return 1
-    runner.write_json(results, args.out)
-    (args.out / "results.md").write_text(report.markdown(results))
-    report.plots(results, args.out)
+    _write_tables(results, args.out)
     if not args.no_render:
         from .render import render_trace_sheet
 

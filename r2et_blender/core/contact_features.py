@@ -97,6 +97,12 @@ class ContactGeometry:
     """(P, F) plane offsets: a point x is inside part p iff n·x + o <= 0 for all its faces."""
     hulls: list = field(default_factory=list)
     """The coarse part hulls (:class:`.body.PartMesh`) the planes come from."""
+    planes: np.ndarray = field(init=False, repr=False)
+    """(P, 4, F) float32 plane equations [n; o] of the faces, for homogeneous points."""
+
+    def __post_init__(self) -> None:
+        planes = np.concatenate([self.normals.transpose(0, 2, 1), self.plane_offsets[:, None, :]], axis=1)
+        self.planes = np.ascontiguousarray(planes, dtype=np.float32)
 
     @property
     def num_parts(self) -> int:
@@ -160,16 +166,6 @@ def region_distances(geo: ContactGeometry, rotations, regions: int | None = None
     return dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3))
 
 
-def _planes(geo: ContactGeometry) -> np.ndarray:
-    """(P, 4, F) float32 plane equations [n; o] of the hull faces (cached on the geometry)."""
-    cached = getattr(geo, "_planes32", None)
-    if cached is None:
-        cached = np.concatenate([geo.normals.transpose(0, 2, 1), geo.plane_offsets[:, None, :]], axis=1)
-        cached = np.ascontiguousarray(cached, dtype=np.float32)
-        object.__setattr__(geo, "_planes32", cached)
-    return cached
-
-
 def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`region_distances` of (L, 22, 4) poses: (L, R), (L, R, 3)."""
     flat = len(q)
@@ -186,7 +182,7 @@ def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, 
     # (x − P_j) R_j), and the largest plane distance over its faces; the body = the nearest part
     d = np.full((flat, r_count * k), np.inf)
     part = np.zeros((flat, r_count * k), dtype=np.int64)
-    planes = _planes(geo)
+    planes = geo.planes
     for p, j in enumerate(geo.part_joints):
         xt = ((x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]).reshape(-1, 3)
         xh = np.empty((len(xt), 4), dtype=np.float32)  # homogeneous, float32: one product per part

@@ -33,7 +33,7 @@ class TorchContactGeometry:
         self.part_joints = torch.as_tensor(geo.part_joints, dtype=torch.long)
         self.normals = torch.as_tensor(geo.normals, **f)
         self.plane_offsets = torch.as_tensor(geo.plane_offsets, **f)
-        self.planes = torch.cat((self.normals.transpose(1, 2), self.plane_offsets[:, None, :]), dim=1)  # (P, 4, F)
+        self.planes = torch.as_tensor(geo.planes)                                      # (P, 4, F)
 
     @property
     def num_parts(self) -> int:
