@@ -83,7 +83,7 @@ BUNDLED_NUMPY_WEIGHTS = "r2et_cpu.npz"
 """The same weights for the torch-free backend (:func:`.model_io.export_numpy`), next to the .pt."""
 BACKENDS = ("auto", "torch", "numpy")
 """R²ET backends: ``auto`` = torch when it is installed and its weights ship, else numpy."""
-R2ET_VARIANTS = ("r2et", "r2et_wo_gw", "r2et_wo_w")
+R2ET_VARIANTS = ("r2et", "r2et_wo_gw", "r2et_wo_w", "r2et_no_guard")
 
 
 def _bundled(name: str):
@@ -152,6 +152,9 @@ def _register_torch_methods(backend: str = "auto", weights_file=None) -> str | N
     _REGISTRY["r2et_wo_w"] = variant("r2et_wo_w", "R²ET w/o gate",
                                      "shape module at full weight, no gate (the paper's w/oW)",
                                      joint_modes="fixed", joint_weights=1.0)
+    _REGISTRY["r2et_no_guard"] = variant("r2et_no_guard", "R²ET w/o guard",
+                                         "full R²ET without the contact guard (the networks' shape correction as is)",
+                                         guard=False)
     return "torch"
 
 

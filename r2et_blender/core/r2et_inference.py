@@ -28,12 +28,14 @@ chunk; ``contact`` maps the chunk's q^γ (1,T,22,4) to its contact features (see
 
 class InferenceSettings:
     """What both R²ET methods hold besides their networks: the blend (strength k, per-joint user
-    weights and modes), φ_A for motions without a performer body, the chunk size and the
-    residual smoothing (seconds)."""
+    weights and modes), φ_A for motions without a performer body, the chunk size, the
+    residual smoothing (seconds) and whether the contact guard (:mod:`.contact_guard`) checks
+    the shape correction."""
 
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
-                       smoothing_s: float, meta: dict) -> None:
+                       smoothing_s: float, meta: dict, guard: bool = True) -> None:
         self.strength = float(strength)
+        self.guard = bool(guard)
         self.joint_weights = joint_weights
         self.joint_modes = joint_modes
         blend_coefficients(joint_weights, joint_modes)  # validate early
@@ -96,6 +98,8 @@ class ContactInputs:
     def __init__(self, motion: Motion, character: Character, q_source: np.ndarray):
         self.motion, self.character, self.q_source = motion, character, q_source
         self._source = None
+        self.target_distances: dict[int, np.ndarray] = {}
+        """The target regions' distances (T_chunk, 4) under each chunk's q^γ, by chunk start."""
         self._thread = None
         self._error: BaseException | None = None
 
@@ -146,6 +150,7 @@ class ContactInputs:
             if geo is None:
                 return contact_features.absent(q.shape[:2])
             td, tn = contact_features.region_distances(geo, q[0])
+            self.target_distances[start] = td
             sd, sh = self._source_distances()
             sd = None if sd is None else sd[start:start + q.shape[1]]
             return contact_features.assemble(td, tn, geo.height, sd, sh)[None]
@@ -204,8 +209,18 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
     q_shape = Q.normalize(res["q_shape"])
     w = res["w"]
     sigma = float(getattr(method, "smoothing_s", 0.0) or 0.0) * float(motion.fps)
-    if sigma > 0 and motion.num_frames > 2:
+    smoothed = sigma > 0 and motion.num_frames > 2
+    if smoothed:
         q_sem, q_shape, w = smooth_residuals(q_in.astype(np.float64), q_sem, q_shape, w, sigma)
+    guard_scale = None
+    if getattr(method, "guard", False) and character.has_mesh and motion.num_frames:
+        from .contact_guard import guard_shape
+
+        # the features' distances under q^γ are reused when q^γ was not smoothed afterwards
+        known = [contact.target_distances.get(s) for s in range(0, motion.num_frames, step)]
+        dist_sem = None if smoothed or any(d is None for d in known) else np.concatenate(known)
+        q_shape, report = guard_shape(contact_geometry(character), q_sem, q_shape, dist_sem=dist_sem)
+        guard_scale = report.scale
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
@@ -218,5 +233,6 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
         extra_rotations={k: v.copy() for k, v in motion.extra_rotations.items()},
         info={"root_scale": scale, "q_copy": motion.rotations.copy(), "q_sem": q_sem, "q_shape": q_shape,
               "w": w, "smoothing_s": float(getattr(method, "smoothing_s", 0.0) or 0.0), "strength": method.strength, "joint_weights": method.joint_weights,
-              "joint_modes": method.joint_modes, "phi_A": phi_a, "phi_B": phi_b, **info},
+              "joint_modes": method.joint_modes, "phi_A": phi_a, "phi_B": phi_b, "guard_scale": guard_scale,
+              **info},
     )

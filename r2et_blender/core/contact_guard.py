@@ -1,0 +1,131 @@
+"""The contact guard: a check that R²ET's shape correction never buries an arm deeper in the
+target's body than the semantic pose q^γ had it.
+
+Why: the shape-aware limb networks learned from the training motions where hands touch the body,
+almost always in front (folded arms, hands on the belly). On a contact they rarely saw, such as a
+hand resting on the lower back, they can move the hand the way they learned, forward, which is
+into the back (measured: the validation clip ``bye_old`` retargeted from ``stocky_man`` had 63–77 %
+of the left arm's vertices inside the body, against 0–3 % under Copy). The networks cannot be
+asked on every user file whether they generalised; this check can.
+
+What it does, per frame and per arm (the hand and forearm regions of
+:mod:`.contact_features`, measured on the target's coarse body hulls):
+
+- depth(q) = min(0, signed distance of the arm's hand and forearm regions to the body); negative
+  means inside;
+- if depth(q^{γ+φ}) < depth(q^γ) − ``tolerance`` (the correction pushed the arm further in),
+  the arm's shape residual Δ_g (q^{γ+φ} = q^γ · Δ_g on the arm joints) is scaled down,
+  Δ_g → nlerp(1, Δ_g, s), trying s in :data:`SCALES` and keeping the largest that passes
+  (s = 0 is q^γ itself and always passes);
+- the per-frame scales are spread over neighbouring frames (a minimum over ±``spread`` frames,
+  then a Gaussian of σ = spread / 2) so that the limb eases in and out instead of popping.
+
+Corrections that push an arm out of the body, or bring a hand onto it from outside, pass
+unchanged. Legs are not checked (their residuals stay as the network made them).
+
+Frames and units: local rotations (T, 22, 4) (w, x, y, z) of the canonical skeleton, root at the
+origin (only the pose relative to the root matters); distances in metres. numpy only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import contact_features as CF
+from . import quaternion as Q
+from . import skeleton, temporal
+
+__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "guard_shape"]
+
+ARM_REGIONS: dict[str, tuple[int, ...]] = {
+    "left_arm": (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm")),
+    "right_arm": (CF.REGIONS.index("right_hand"), CF.REGIONS.index("right_forearm")),
+}
+"""Indices into :data:`.contact_features.REGIONS` of the regions each arm's residual moves."""
+
+SCALES: tuple[float, ...] = (0.75, 0.5, 0.25, 0.0)
+"""The residual scales tried on a frame that fails, largest first."""
+
+DEFAULT_TOLERANCE_M = 0.005
+DEFAULT_SPREAD_FRAMES = 3
+
+
+@dataclass
+class GuardReport:
+    """What the guard did: ``scale`` (T, 2) the residual scale kept per frame for the left and
+    right arm (1 = untouched), ``frames_checked`` the frames whose arms were re-posed."""
+
+    scale: np.ndarray
+    frames_checked: int
+
+    @property
+    def frames_scaled(self) -> int:
+        return int((self.scale < 1.0).any(axis=-1).sum())
+
+
+def _depth(dist: np.ndarray, regions: tuple[int, ...]) -> np.ndarray:
+    return np.minimum(dist[..., list(regions)].min(axis=-1), 0.0)
+
+
+def _with_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """q^γ · nlerp(1, Δ_g, s) per frame and arm: ``residual`` (T, 22, 4), ``scale`` (T, 2)."""
+    s = np.ones(q_sem.shape[:2])
+    for k, limb in enumerate(ARM_REGIONS):
+        s[:, list(skeleton.LIMB_JOINTS[limb])] = scale[:, k:k + 1]
+    ident = Q.identity(residual.shape[:-1])
+    return Q.normalize(Q.multiply(q_sem, Q.nlerp(ident, residual, s[..., None])))
+
+
+def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None,
+                tolerance: float = DEFAULT_TOLERANCE_M,
+                spread_frames: int = DEFAULT_SPREAD_FRAMES) -> tuple[np.ndarray, GuardReport]:
+    """``q_shape`` with each arm's shape residual scaled down where it buries the arm deeper than
+    ``q_sem`` did (module docstring). ``geo``: the target's contact geometry (None: nothing to
+    check, ``q_shape`` is returned as is); ``dist_sem``: the regions' distances under ``q_sem``
+    when already known ((T, 4) metres). Returns (q_shape, report)."""
+    q_sem = np.asarray(q_sem, dtype=np.float64)
+    q_shape = np.asarray(q_shape, dtype=np.float64)
+    t = q_sem.shape[0]
+    scale = np.ones((t, len(ARM_REGIONS)))
+    if geo is None or t == 0 or geo.num_parts == 0:
+        return q_shape, GuardReport(scale, 0)
+    if dist_sem is None:
+        dist_sem = CF.region_distances(geo, q_sem)[0]
+    dist_shape = CF.region_distances(geo, q_shape)[0]
+    allowed = np.stack([_depth(dist_sem, r) for r in ARM_REGIONS.values()], axis=-1) - tolerance   # (T, 2)
+    failing = np.stack([_depth(dist_shape, r) for r in ARM_REGIONS.values()], axis=-1) < allowed
+    frames = np.flatnonzero(failing.any(axis=-1))
+    if not len(frames):
+        return q_shape, GuardReport(scale, 0)
+    residual = Q.standardize(Q.multiply(Q.inverse(q_sem[frames]), q_shape[frames]))
+    open_ = failing[frames].copy()                      # (F, 2) arms still to resolve
+    kept = np.ones(open_.shape)
+    for s in SCALES:
+        if not open_.any():
+            break
+        rows = np.flatnonzero(open_.any(axis=-1))
+        trial = np.where(open_[rows], s, 1.0)
+        q_try = _with_scale(q_sem[frames[rows]], residual[rows], trial)
+        d = CF.region_distances(geo, q_try)[0]
+        ok = np.stack([_depth(d, r) for r in ARM_REGIONS.values()], axis=-1) >= allowed[frames[rows]]
+        ok |= s == 0.0
+        accept = open_[rows] & ok
+        kept[rows] = np.where(accept, s, kept[rows])
+        open_[rows] &= ~accept
+    scale[frames] = kept
+    if spread_frames > 0 and t > 1:
+        pad = np.pad(scale, ((spread_frames, spread_frames), (0, 0)), mode="edge")
+        windows = np.lib.stride_tricks.sliding_window_view(pad, 2 * spread_frames + 1, axis=0)
+        scale = np.clip(temporal.smooth(windows.min(axis=-1), spread_frames / 2.0), 0.0, 1.0)
+        scale = np.where(scale > 1.0 - 1e-9, 1.0, scale)
+    out = q_shape.copy()
+    for k, limb in enumerate(ARM_REGIONS):  # only the scaled arms' joints change
+        rows = np.flatnonzero(scale[:, k] < 1.0)
+        if len(rows):
+            joints = list(skeleton.LIMB_JOINTS[limb])
+            qs, qg = q_sem[rows][:, joints], q_shape[rows][:, joints]
+            res = Q.standardize(Q.multiply(Q.inverse(qs), qg))
+            s_k = np.broadcast_to(scale[rows, k][:, None, None], res.shape[:-1] + (1,))
+            out[np.ix_(rows, joints)] = Q.normalize(Q.multiply(qs, Q.nlerp(Q.identity(res.shape[:-1]), res, s_k)))
+    return out, GuardReport(scale, int(len(frames)))

@@ -1,0 +1,117 @@
+"""The contact guard (core.contact_guard): a shape correction that buries an arm deeper than q^γ
+is scaled back on that arm only; corrections that push out or leave the body alone pass as they
+are."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from r2et_blender.core import contact_features as CF
+from r2et_blender.core import contact_guard as G
+from r2et_blender.core import quaternion as Q
+from r2et_blender.core import skeleton
+from r2et_blender.training import synthetic
+
+J = skeleton.JOINT_INDEX
+LEFT = list(skeleton.LIMB_JOINTS["left_arm"])
+RIGHT = list(skeleton.LIMB_JOINTS["right_arm"])
+
+
+@pytest.fixture(scope="module")
+def character():
+    return synthetic.synthetic_character("broad", width=1.4, limb_radius=0.05, resolution=8)
+
+
+@pytest.fixture(scope="module")
+def geo(character):
+    return CF.geometry(character.offsets, character.vertices, character.weights)
+
+
+def pose(t: int, left_fold: float = 0.0, right_fold: float = 0.0, right_raise: float = 0.0) -> np.ndarray:
+    """(t, 22, 4): arms hanging at the sides, each forearm swung across the torso by the given
+    angle (radians; 0 = straight down, 2.5 = the hand 4.5 cm inside the broad body);
+    ``right_raise`` lifts the right arm sideways."""
+    q = Q.identity((t, skeleton.NUM_JOINTS))
+    for side, sign, fold in (("Left", 1.0, left_fold), ("Right", -1.0, right_fold)):
+        q[:, J[f"{side}Arm"]] = Q.from_axis_angle([0.0, 0.0, 1.0], -1.2 * sign)
+        q[:, J[f"{side}ForeArm"]] = Q.from_axis_angle([0.0, 0.0, 1.0], -fold * sign)
+    if right_raise:
+        q[:, J["RightArm"]] = Q.multiply(Q.from_axis_angle([0.0, 0.0, 1.0], -right_raise), q[:, J["RightArm"]])
+    return q
+
+
+def depth(geo, q, arm: str) -> np.ndarray:
+    d = CF.region_distances(geo, q)[0]
+    return np.minimum(d[:, list(G.ARM_REGIONS[arm])].min(axis=-1), 0.0)
+
+
+def test_fixture_poses_mean_what_the_tests_say(geo):
+    assert (depth(geo, pose(1), "left_arm") == 0.0).all()                     # hanging: outside
+    assert (depth(geo, pose(1, left_fold=2.5), "left_arm") < -0.02).all()     # folded: well inside
+
+
+def test_burying_correction_is_scaled_back_on_its_arm_only(geo):
+    t = 12
+    q_sem = pose(t)
+    q_shape = pose(t, left_fold=2.5, right_raise=0.3)   # left arm into the torso, right arm out
+    q_shape[:, J["LeftUpLeg"]] = Q.from_axis_angle([1.0, 0.0, 0.0], 0.2)
+    out, report = G.guard_shape(geo, q_sem, q_shape)
+    assert report.frames_checked == t and report.frames_scaled == t
+    assert (report.scale[:, 0] < 1.0).all() and (report.scale[:, 1] == 1.0).all()
+    assert (depth(geo, out, "left_arm") >= -G.DEFAULT_TOLERANCE_M - 1e-9).all()
+    # the other arm, the legs and the spine keep the network's output exactly
+    keep = [j for j in range(skeleton.NUM_JOINTS) if j not in LEFT]
+    assert np.array_equal(out[:, keep], q_shape[:, keep])
+    # what is kept of the left arm's correction lies between q^γ and the network's q^{γ+φ}
+    moved = Q.angle_between(q_sem[:, LEFT], out[:, LEFT])
+    full = Q.angle_between(q_sem[:, LEFT], q_shape[:, LEFT])
+    assert (moved <= full + 1e-9).all()
+    assert np.allclose(np.linalg.norm(out, axis=-1), 1.0, atol=1e-12)
+
+
+def test_corrections_that_push_out_or_stay_clear_pass_unchanged(geo):
+    t = 6
+    inside = pose(t, left_fold=2.5, right_fold=2.5)
+    out_of_body = pose(t, left_fold=0.4, right_fold=0.4)
+    q, report = G.guard_shape(geo, inside, out_of_body)       # the correction lifts both arms out
+    assert np.array_equal(q, out_of_body) and report.frames_checked == 0
+    clear = pose(t, right_raise=0.5)
+    q, report = G.guard_shape(geo, pose(t), clear)            # far from the body both ways
+    assert np.array_equal(q, clear) and (report.scale == 1.0).all()
+    # a correction that goes a little deeper, within the tolerance, passes too
+    q_sem = pose(t, left_fold=2.0)
+    d_sem = depth(geo, q_sem, "left_arm")
+    assert (d_sem < 0).all()
+    deeper = [f for f in np.linspace(2.0, 2.3, 31)
+              if d_sem[0] - G.DEFAULT_TOLERANCE_M / 2 < depth(geo, pose(1, left_fold=f), "left_arm")[0] < d_sem[0]]
+    assert deeper
+    slightly = pose(t, left_fold=deeper[-1])
+    q, report = G.guard_shape(geo, q_sem, slightly)
+    assert np.array_equal(q, slightly)
+
+
+def test_scales_ease_in_and_out_over_neighbouring_frames(geo):
+    t = 30
+    q_sem = pose(t)
+    q_shape = pose(t)
+    q_shape[12:15] = pose(3, left_fold=2.5)                   # three frames bury the left arm
+    out, report = G.guard_shape(geo, q_sem, q_shape)
+    s = report.scale[:, 0]
+    assert report.frames_checked == 3
+    assert (s[12:15] < 0.5).all()
+    reach = 3 * G.DEFAULT_SPREAD_FRAMES   # the minimum over ±spread, then the Gaussian's ±3σ (σ = spread / 2)
+    assert (s[:12 - reach] == 1.0).all() and (s[15 + reach:] == 1.0).all()
+    assert np.abs(np.diff(s)).max() < 0.5                     # no pop from one frame to the next
+    assert np.array_equal(out[:5], q_shape[:5]) and np.array_equal(out[-5:], q_shape[-5:])
+
+
+def test_nothing_to_check_returns_the_input(geo):
+    q_sem, q_shape = pose(4), pose(4, left_fold=2.5)
+    q, report = G.guard_shape(None, q_sem, q_shape)
+    assert q is not None and np.array_equal(q, q_shape) and report.frames_checked == 0
+    q, report = G.guard_shape(geo, q_sem[:0], q_shape[:0])
+    assert q.shape == (0, skeleton.NUM_JOINTS, 4)
+    # known distances under q^γ give the same answer as measured ones
+    a, _ = G.guard_shape(geo, q_sem, q_shape)
+    b, _ = G.guard_shape(geo, q_sem, q_shape, dist_sem=CF.region_distances(geo, q_sem)[0])
+    assert np.array_equal(a, b)
