@@ -9,7 +9,9 @@ import pytest
 from r2et_blender.core import contact_features as CF
 from r2et_blender.core import contact_guard as G
 from r2et_blender.core import quaternion as Q
+from r2et_blender.core import r2et_inference
 from r2et_blender.core import skeleton
+from r2et_blender.core.types import Motion
 from r2et_blender.training import synthetic
 
 J = skeleton.JOINT_INDEX
@@ -115,3 +117,34 @@ def test_nothing_to_check_returns_the_input(geo):
     a, _ = G.guard_shape(geo, q_sem, q_shape)
     b, _ = G.guard_shape(geo, q_sem, q_shape, dist_sem=CF.region_distances(geo, q_sem)[0])
     assert np.array_equal(a, b)
+
+
+class _Settings(r2et_inference.InferenceSettings):
+    name = "fake_r2et"
+
+    def __init__(self, guard: bool):
+        self._set_inference(1.0, None, None, None, 8, r2et_inference.DEFAULT_SMOOTHING_S, {}, guard=guard)
+
+
+def test_retarget_guards_what_the_networks_return(character):
+    """Through :func:`r2et_inference.retarget`: networks whose shape module buries the left
+    forearm on every frame; with the guard the result (strength 1, gate 1) keeps the arm out and
+    the re-blend intermediates hold the guarded q^{γ+φ}; without it the arm stays buried."""
+    target = character.character()
+    t = 20
+    motion = Motion(name="hanging", rotations=pose(t), root_positions=np.tile(target.offsets[0], (t, 1)),
+                    fps=30.0, offsets=target.offsets)
+    buried = pose(1, left_fold=2.5)[0].astype(np.float32)
+
+    def forward(q, g_a, g_b, p_a, p_b, contact):
+        n = q.shape[1]
+        return q, np.broadcast_to(buried, (1, n) + buried.shape).copy(), np.ones((1, n, skeleton.NUM_JOINTS))
+
+    geo = CF.geometry(target.offsets, target.vertices, target.weights)
+    phi = np.zeros((skeleton.NUM_JOINTS, 3))
+    guarded = r2et_inference.retarget(_Settings(True), motion, target, forward, phi)
+    assert (depth(geo, guarded.rotations, "left_arm") >= -G.DEFAULT_TOLERANCE_M - 1e-6).all()
+    assert np.allclose(guarded.rotations, guarded.info["q_shape"], atol=1e-12)
+    assert (guarded.info["guard_scale"][:, 0] < 1.0).all() and (guarded.info["guard_scale"][:, 1] == 1.0).all()
+    plain = r2et_inference.retarget(_Settings(False), motion, target, forward, phi)
+    assert (depth(geo, plain.rotations, "left_arm") < -0.02).all() and plain.info["guard_scale"] is None

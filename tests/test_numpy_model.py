@@ -313,7 +313,7 @@ def test_register_numpy_methods(cpu_model):
     saved = dict(methods._REGISTRY)
     try:
         register_numpy_methods(path)
-        got = {name: methods.get_method(name) for name in ("r2et", "r2et_wo_gw", "r2et_wo_w")}
+        got = {name: methods.get_method(name) for name in ("r2et", "r2et_wo_gw", "r2et_wo_w", "r2et_no_guard")}
         assert all(isinstance(m, NumpyR2ETMethod) for m in got.values())
         assert got["r2et"].model is got["r2et_wo_w"].model  # loaded once
         assert got["r2et_wo_gw"].label == "R²ET w/o shape & gate"
@@ -324,7 +324,17 @@ def test_register_numpy_methods(cpu_model):
         wo_w = got["r2et_wo_w"].retarget(motion, target)
         assert np.allclose(wo_w.rotations, wo_w.info["q_shape"], atol=1e-12)
         ref = R2ETMethod(model).retarget(motion, target)
-        assert np.abs(got["r2et"].retarget(motion, target).rotations - ref.rotations).max() < TOL
+        full = got["r2et"].retarget(motion, target)
+        assert np.abs(full.rotations - ref.rotations).max() < TOL
+        # the contact guard runs by default and reports a scale per frame and arm; the variant
+        # without it keeps the networks' shape output (here untouched by the guard as well)
+        assert got["r2et"].guard and not got["r2et_no_guard"].guard
+        assert full.info["guard_scale"].shape == (motion.num_frames, 2)
+        assert ((full.info["guard_scale"] >= 0) & (full.info["guard_scale"] <= 1)).all()
+        unguarded = got["r2et_no_guard"].retarget(motion, target)
+        assert unguarded.method == "r2et_no_guard" and unguarded.info["guard_scale"] is None
+        if (full.info["guard_scale"] == 1.0).all():
+            assert np.array_equal(unguarded.rotations, full.rotations)
     finally:
         methods._REGISTRY.clear()
         methods._REGISTRY.update(saved)

@@ -31,6 +31,8 @@ multiplied by :data:`DISTANCE_SCALE` and clipped to [−1, 1] (±17 cm on a 1.7 
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -55,6 +57,9 @@ HULL_POINTS = 48
 DISTANCE_SCALE = 10.0
 _PAD_OFFSET = -1.0e3  # padded planes: normal 0, offset −1000 m, never the largest
 _CHUNK_POSES = 256  # poses per pass (keeps the per-part plane distances cache-sized)
+_WORKERS = max(1, min(2, os.cpu_count() or 1))
+"""Threads that share the passes of a long call (numpy releases the GIL in its kernels; each pass
+is computed exactly as alone, so the result does not depend on the count)."""
 
 
 def farthest_points(points, count: int) -> np.ndarray:
@@ -160,9 +165,18 @@ def region_distances(geo: ContactGeometry, rotations, regions: int | None = None
     q = q.reshape(flat, skeleton.NUM_JOINTS, 4)
     dist = np.empty((flat, r_count))
     normal = np.empty((flat, r_count, 3))
-    for start in range(0, flat, _CHUNK_POSES):
+
+    def run(start: int) -> None:
         sl = slice(start, start + _CHUNK_POSES)
         dist[sl], normal[sl] = _region_distances(geo, q[sl])
+
+    starts = range(0, flat, _CHUNK_POSES)
+    if _WORKERS > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="r2et-contact") as pool:
+            list(pool.map(run, starts))
+    else:
+        for start in starts:
+            run(start)
     return dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3))
 
 

@@ -209,16 +209,17 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
     q_shape = Q.normalize(res["q_shape"])
     w = res["w"]
     sigma = float(getattr(method, "smoothing_s", 0.0) or 0.0) * float(motion.fps)
-    smoothed = sigma > 0 and motion.num_frames > 2
-    if smoothed:
+    if sigma > 0 and motion.num_frames > 2:
         q_sem, q_shape, w = smooth_residuals(q_in.astype(np.float64), q_sem, q_shape, w, sigma)
     guard_scale = None
     if getattr(method, "guard", False) and character.has_mesh and motion.num_frames:
         from .contact_guard import guard_shape
 
-        # the features' distances under q^γ are reused when q^γ was not smoothed afterwards
+        # the reference depth is q^γ as the limb networks saw it: the features' distances (before
+        # the residual smoothing, which moves q^γ by a fraction of the guard's tolerance); measured
+        # anew for networks without contact features
         known = [contact.target_distances.get(s) for s in range(0, motion.num_frames, step)]
-        dist_sem = None if smoothed or any(d is None for d in known) else np.concatenate(known)
+        dist_sem = None if any(d is None for d in known) else np.concatenate(known)
         q_shape, report = guard_shape(contact_geometry(character), q_sem, q_shape, dist_sem=dist_sem)
         guard_scale = report.scale
     q_sem = with_facing(q_sem, yaw)
