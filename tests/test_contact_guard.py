@@ -47,6 +47,15 @@ def depth(geo, q, arm: str) -> np.ndarray:
     return np.minimum(d[:, list(G.ARM_REGIONS[arm])].min(axis=-1), 0.0)
 
 
+def no_deeper(geo, q, q_ref, arm: str) -> bool:
+    """Every region of ``arm`` under ``q`` within the guard's tolerance of its depth under ``q_ref``."""
+    regions = list(G.ARM_REGIONS[arm])
+    tol = np.array([G.DEFAULT_TOLERANCE_M[0] if CF.REGIONS[r].endswith("hand") else G.DEFAULT_TOLERANCE_M[1]
+                    for r in regions])
+    d, d_ref = (np.minimum(CF.region_distances(geo, x)[0][:, regions], 0.0) for x in (q, q_ref))
+    return bool((d >= d_ref - tol - 1e-6).all())
+
+
 def test_fixture_poses_mean_what_the_tests_say(geo):
     assert (depth(geo, pose(1), "left_arm") == 0.0).all()                     # hanging: outside
     assert (depth(geo, pose(1, left_fold=2.5), "left_arm") < -0.02).all()     # folded: well inside
@@ -60,7 +69,7 @@ def test_burying_correction_is_scaled_back_on_its_arm_only(geo):
     out, report = G.guard_shape(geo, q_sem, q_shape)
     assert report.frames_checked == t and report.frames_scaled == t
     assert (report.scale[:, 0] < 1.0).all() and (report.scale[:, 1] == 1.0).all()
-    assert (depth(geo, out, "left_arm") >= -G.DEFAULT_TOLERANCE_M - 1e-9).all()
+    assert no_deeper(geo, out, q_sem, "left_arm") and not no_deeper(geo, q_shape, q_sem, "left_arm")
     # the other arm, the legs and the spine keep the network's output exactly
     keep = [j for j in range(skeleton.NUM_JOINTS) if j not in LEFT]
     assert np.array_equal(out[:, keep], q_shape[:, keep])
@@ -82,10 +91,15 @@ def test_corrections_that_push_out_or_stay_clear_pass_unchanged(geo):
     assert np.array_equal(q, clear) and (report.scale == 1.0).all()
     # a correction that goes a little deeper, within the tolerance, passes too
     q_sem = pose(t, left_fold=2.0)
-    d_sem = depth(geo, q_sem, "left_arm")
+    regions = list(G.ARM_REGIONS["left_arm"])
+    d_sem = CF.region_distances(geo, q_sem[:1])[0][0, regions]
     assert (d_sem < 0).all()
-    deeper = [f for f in np.linspace(2.0, 2.3, 31)
-              if d_sem[0] - G.DEFAULT_TOLERANCE_M / 2 < depth(geo, pose(1, left_fold=f), "left_arm")[0] < d_sem[0]]
+
+    def within(fold):  # every left region deeper than under q^γ, by less than half the tolerance
+        d = CF.region_distances(geo, pose(1, left_fold=fold))[0][0, regions]
+        return (d < d_sem).any() and (d > d_sem - min(G.DEFAULT_TOLERANCE_M) / 2).all()
+
+    deeper = [f for f in np.linspace(2.0, 2.3, 61) if within(f)]
     assert deeper
     slightly = pose(t, left_fold=deeper[-1])
     q, report = G.guard_shape(geo, q_sem, slightly)
@@ -143,7 +157,7 @@ def test_retarget_guards_what_the_networks_return(character):
     geo = CF.geometry(target.offsets, target.vertices, target.weights)
     phi = np.zeros((skeleton.NUM_JOINTS, 3))
     guarded = r2et_inference.retarget(_Settings(True), motion, target, forward, phi)
-    assert (depth(geo, guarded.rotations, "left_arm") >= -G.DEFAULT_TOLERANCE_M - 1e-6).all()
+    assert no_deeper(geo, guarded.rotations, motion.rotations, "left_arm")
     assert np.allclose(guarded.rotations, guarded.info["q_shape"], atol=1e-12)
     assert (guarded.info["guard_scale"][:, 0] < 1.0).all() and (guarded.info["guard_scale"][:, 1] == 1.0).all()
     plain = r2et_inference.retarget(_Settings(False), motion, target, forward, phi)

@@ -11,10 +11,11 @@ asked on every user file whether they generalised; this check can.
 What it does, per frame and per arm (the hand and forearm regions of
 :mod:`.contact_features`, measured on the target's coarse body hulls):
 
-- depth(q) = min(0, signed distance of the arm's hand and forearm regions to the body); negative
-  means inside;
-- if depth(q^{γ+φ}) < depth(q^γ) − ``tolerance`` (the correction pushed the arm further in),
-  the arm's shape residual Δ_g (q^{γ+φ} = q^γ · Δ_g on the arm joints) is scaled down,
+- depth_r(q) = min(0, signed distance of region r to the body); negative means inside;
+- an arm fails where one of its two regions has depth_r(q^{γ+φ}) < depth_r(q^γ) − tol_r (the
+  correction pushed it further in; tol = :data:`DEFAULT_TOLERANCE_M`, 3 cm for the hand, which may
+  come to rest on the body, 0.5 cm for the forearm);
+- a failing arm's shape residual Δ_g (q^{γ+φ} = q^γ · Δ_g on the arm joints) is scaled down,
   Δ_g → nlerp(1, Δ_g, s), trying s in :data:`SCALES` and keeping the largest that passes
   (s = 0 is q^γ itself and always passes);
 - the per-frame scales are spread over neighbouring frames (a minimum over ±``spread`` frames,
@@ -47,7 +48,12 @@ ARM_REGIONS: dict[str, tuple[int, ...]] = {
 SCALES: tuple[float, ...] = (0.75, 0.5, 0.25, 0.0)
 """The residual scales tried on a frame that fails, largest first."""
 
-DEFAULT_TOLERANCE_M = 0.005
+DEFAULT_TOLERANCE_M: tuple[float, float] = (0.03, 0.005)
+"""How much deeper (metres) than under q^γ the correction may take a hand and a forearm. A hand
+that rests on the body lies a little inside the coarse hulls (the limb networks were trained to
+put a touching hand's nearest vertex on the surface); a forearm inside the body means the arm
+goes through it. Chosen on the training split (``benchmarks/guard_tolerance.py --split train``):
+the tightest pair whose contact error stayed within 5 % of the unguarded networks'."""
 DEFAULT_SPREAD_FRAMES = 3
 
 
@@ -64,8 +70,17 @@ class GuardReport:
         return int((self.scale < 1.0).any(axis=-1).sum())
 
 
-def _depth(dist: np.ndarray, regions: tuple[int, ...]) -> np.ndarray:
-    return np.minimum(dist[..., list(regions)].min(axis=-1), 0.0)
+def _failing(dist: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """(…, 2) bool: an arm fails where any of its regions lies deeper than ``allowed`` (…, 4)."""
+    below = np.minimum(dist, 0.0) < allowed
+    return np.stack([below[..., list(r)].any(axis=-1) for r in ARM_REGIONS.values()], axis=-1)
+
+
+def _tolerances(tolerance) -> np.ndarray:
+    """(4,) metres per region of :data:`.contact_features.REGIONS` from one value or a
+    (hand, forearm) pair."""
+    hand, fore = (tolerance, tolerance) if np.ndim(tolerance) == 0 else tuple(tolerance)
+    return np.array([hand if name.endswith("hand") else fore for name in CF.REGIONS], dtype=np.float64)
 
 
 def _with_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -78,7 +93,7 @@ def _with_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -> n
 
 
 def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None,
-                tolerance: float = DEFAULT_TOLERANCE_M,
+                tolerance: float | tuple[float, float] = DEFAULT_TOLERANCE_M,
                 spread_frames: int = DEFAULT_SPREAD_FRAMES) -> tuple[np.ndarray, GuardReport]:
     """``q_shape`` with each arm's shape residual scaled down where it buries the arm deeper than
     ``q_sem`` did (module docstring). ``geo``: the target's contact geometry (None: nothing to
@@ -93,8 +108,8 @@ def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None
     if dist_sem is None:
         dist_sem = CF.region_distances(geo, q_sem)[0]
     dist_shape = CF.region_distances(geo, q_shape)[0]
-    allowed = np.stack([_depth(dist_sem, r) for r in ARM_REGIONS.values()], axis=-1) - tolerance   # (T, 2)
-    failing = np.stack([_depth(dist_shape, r) for r in ARM_REGIONS.values()], axis=-1) < allowed
+    allowed = np.minimum(dist_sem, 0.0) - _tolerances(tolerance)          # (T, 4) per region
+    failing = _failing(dist_shape, allowed)                                 # (T, 2) per arm
     frames = np.flatnonzero(failing.any(axis=-1))
     if not len(frames):
         return q_shape, GuardReport(scale, 0)
@@ -108,8 +123,7 @@ def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None
         trial = np.where(open_[rows], s, 1.0)
         q_try = _with_scale(q_sem[frames[rows]], residual[rows], trial)
         d = CF.region_distances(geo, q_try)[0]
-        ok = np.stack([_depth(d, r) for r in ARM_REGIONS.values()], axis=-1) >= allowed[frames[rows]]
-        ok |= s == 0.0
+        ok = ~_failing(d, allowed[frames[rows]]) | (s == 0.0)
         accept = open_[rows] & ok
         kept[rows] = np.where(accept, s, kept[rows])
         open_[rows] &= ~accept
