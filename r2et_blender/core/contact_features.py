@@ -31,8 +31,6 @@ multiplied by :data:`DISTANCE_SCALE` and clipped to [−1, 1] (±17 cm on a 1.7 
 """
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -57,9 +55,7 @@ HULL_POINTS = 48
 DISTANCE_SCALE = 10.0
 _PAD_OFFSET = -1.0e3  # padded planes: normal 0, offset −1000 m, never the largest
 _CHUNK_POSES = 256  # poses per pass (keeps the per-part plane distances cache-sized)
-_WORKERS = max(1, min(2, os.cpu_count() or 1))
-"""Threads that share the passes of a long call (numpy releases the GIL in its kernels; each pass
-is computed exactly as alone, so the result does not depend on the count)."""
+
 
 
 def farthest_points(points, count: int) -> np.ndarray:
@@ -166,17 +162,9 @@ def region_distances(geo: ContactGeometry, rotations, regions: int | None = None
     dist = np.empty((flat, r_count))
     normal = np.empty((flat, r_count, 3))
 
-    def run(start: int) -> None:
+    for start in range(0, flat, _CHUNK_POSES):
         sl = slice(start, start + _CHUNK_POSES)
         dist[sl], normal[sl] = _region_distances(geo, q[sl])
-
-    starts = range(0, flat, _CHUNK_POSES)
-    if _WORKERS > 1 and len(starts) > 1:
-        with ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="r2et-contact") as pool:
-            list(pool.map(run, starts))
-    else:
-        for start in starts:
-            run(start)
     return dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3))
 
 
@@ -199,10 +187,12 @@ def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, 
     planes = geo.planes
     for p, j in enumerate(geo.part_joints):
         xt = ((x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]).reshape(-1, 3)
-        xh = np.empty((len(xt), 4), dtype=np.float32)  # homogeneous, float32: one product per part
-        xh[:, :3] = xt
-        xh[:, 3] = 1.0
-        sp = (xh @ planes[p]).max(axis=-1).reshape(flat, -1).astype(np.float64)
+        xh = np.empty((4, len(xt)), dtype=np.float32)  # homogeneous columns, float32: one product per part
+        xh[:3] = xt.T
+        xh[3] = 1.0
+        # (F, 4) @ (4, N), then the maximum over the faces' rows: vectorised along N (twice as fast
+        # as the largest entry of each point's row, and the same numbers)
+        sp = (planes[p].T @ xh).max(axis=0).reshape(flat, -1).astype(np.float64)
         closer = sp < d
         d = np.where(closer, sp, d)
         part = np.where(closer, p, part)

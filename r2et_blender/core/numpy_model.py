@@ -237,10 +237,16 @@ def _mlp(x: np.ndarray, layers: list) -> np.ndarray:
 
 
 def _layer_norm(x: np.ndarray, weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
-    mean = x.mean(axis=-1, keepdims=True)
-    xc = x - mean
-    var = np.mean(xc * xc, axis=-1, keepdims=True)
-    return xc / np.sqrt(var + _LN_EPS) * weight + bias
+    xc = x - x.mean(axis=-1, keepdims=True)
+    # the variance as one contraction and the rest in place: half the passes over the activations
+    sd = np.einsum("...i,...i->...", xc, xc)[..., None]
+    sd *= 1.0 / x.shape[-1]
+    sd += _LN_EPS
+    np.sqrt(sd, out=sd)
+    xc /= sd
+    xc *= weight
+    xc += bias
+    return xc
 
 
 # ============================================================================ file layout
