@@ -1,10 +1,9 @@
-"""Sweep of the contact guard's tolerance (how much deeper than q^γ the shape correction may take
-an arm, ``core/contact_guard.py``) on a cached split, through the benchmark's runner: R²ET
-without the guard, then with each tolerance, on the same windows and pairs as ``bench --split``.
+"""Sweep of the contact guard's settings (``core/contact_guard.py``: how deep a hand may rest in
+the body, REST, and how much deeper than q^γ the shape correction may take a hand or forearm
+beyond that, STEP) on a cached split, through the benchmark's runner: R²ET without the guard,
+then with each setting, on the same windows and pairs as ``bench --split``.
 
-    .venv/bin/python benchmarks/guard_tolerance.py --split train --tolerances 0.005,0.02:0.005 [--weights models/r2et_cpu.pt]
-
-Each tolerance is metres, one value for hands and forearms or ``HAND:FOREARM``.
+    .venv/bin/python benchmarks/guard_tolerance.py --split train --settings 0.02:0.005,0.03:0.005 [--weights models/r2et_cpu.pt]
 
 Prints one row per variant (penetration %, contact cm, kept %, semantic ×1000) and writes
 ``--out``/results.json. Needs the dataset cache (``python -m r2et_blender dataset``).
@@ -33,7 +32,7 @@ def main() -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--split", choices=("train", "val"), default="train")
-    ap.add_argument("--tolerances", default="0.005,0.01,0.02", help="metres, comma-separated; HAND:FOREARM for two")
+    ap.add_argument("--settings", default="0.02:0.005,0.03:0.005", help="REST:STEP pairs in metres, comma-separated")
     ap.add_argument("--weights", type=Path, default=None)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None)
@@ -44,12 +43,11 @@ def main() -> int:
     motions = cli.load_cached_motions(bandai.default_cache(), args.split)
     characters = cli.load_file_characters(cli.bundled_characters(args.split))
     variants = {"r2et_no_guard": methods.get_method("r2et_no_guard")}
-    for item in args.tolerances.split(","):
-        hand, _, fore = item.partition(":")
-        tol = (float(hand), float(fore or hand))
+    for item in args.settings.split(","):
+        rest, _, step = item.partition(":")
         m = methods.get_method("r2et")
-        m.guard_tolerance = tol
-        variants[f"r2et_tol_{tol[0] * 100:g}_{tol[1] * 100:g}cm"] = m
+        m.guard_rest, m.guard_tolerance = (float(rest), 0.0), float(step)
+        variants[f"r2et_rest_{float(rest) * 100:g}_step_{float(step) * 100:g}cm"] = m
     results = runner.evaluate(motions, characters, list(variants), extra_methods=variants, progress=False,
                               trace=False, **{k: v for k, v in cli.VAL_PROTOCOL.items()})
     print(f"split {args.split}: {results['windows']} windows × {results['pairs_per_window']} pairs")

@@ -48,12 +48,20 @@ def depth(geo, q, arm: str) -> np.ndarray:
 
 
 def no_deeper(geo, q, q_ref, arm: str) -> bool:
-    """Every region of ``arm`` under ``q`` within the guard's tolerance of its depth under ``q_ref``."""
+    """Every region of ``arm`` under ``q`` no deeper than the guard allows after ``q_ref``."""
     regions = list(G.ARM_REGIONS[arm])
-    tol = np.array([G.DEFAULT_TOLERANCE_M[0] if CF.REGIONS[r].endswith("hand") else G.DEFAULT_TOLERANCE_M[1]
-                    for r in regions])
-    d, d_ref = (np.minimum(CF.region_distances(geo, x)[0][:, regions], 0.0) for x in (q, q_ref))
-    return bool((d >= d_ref - tol - 1e-6).all())
+    d = CF.region_distances(geo, q)[0][:, regions]
+    allowed = G.allowed_depth(CF.region_distances(geo, q_ref)[0])[:, regions]
+    return bool((np.minimum(d, 0.0) >= allowed - 1e-6).all())
+
+
+def test_allowed_depth():
+    # regions: left hand, right hand, left forearm, right forearm; a hand may rest 3 cm inside,
+    # and nothing may go more than 0.5 cm deeper than under q^γ
+    assert CF.REGIONS == ("left_hand", "right_hand", "left_forearm", "right_forearm")
+    assert np.allclose(G.allowed_depth(np.zeros((1, 4))), [[-0.03, -0.03, -0.005, -0.005]])
+    assert np.allclose(G.allowed_depth(np.array([[-0.05, 0.02, -0.01, 0.10]])), [[-0.055, -0.03, -0.015, -0.005]])
+    assert np.allclose(G.allowed_depth(np.zeros(4), tolerance=0.01, rest=(0.0, 0.02)), [-0.01, -0.01, -0.02, -0.02])
 
 
 def test_fixture_poses_mean_what_the_tests_say(geo):
@@ -97,7 +105,7 @@ def test_corrections_that_push_out_or_stay_clear_pass_unchanged(geo):
 
     def within(fold):  # every left region deeper than under q^γ, by less than half the tolerance
         d = CF.region_distances(geo, pose(1, left_fold=fold))[0][0, regions]
-        return (d < d_sem).any() and (d > d_sem - min(G.DEFAULT_TOLERANCE_M) / 2).all()
+        return (d < d_sem).any() and (d > d_sem - G.DEFAULT_TOLERANCE_M / 2).all()
 
     deeper = [f for f in np.linspace(2.0, 2.3, 61) if within(f)]
     assert deeper

@@ -12,9 +12,10 @@ What it does, per frame and per arm (the hand and forearm regions of
 :mod:`.contact_features`, measured on the target's coarse body hulls):
 
 - depth_r(q) = min(0, signed distance of region r to the body); negative means inside;
-- an arm fails where one of its two regions has depth_r(q^{γ+φ}) < depth_r(q^γ) − tol_r (the
-  correction pushed it further in; tol = :data:`DEFAULT_TOLERANCE_M`, 3 cm for the hand, which may
-  come to rest on the body, 0.5 cm for the forearm);
+- an arm fails where one of its two regions ends deeper than min(depth_r(q^γ) − tolerance,
+  −rest_r): the correction may take a region no more than 0.5 cm (:data:`DEFAULT_TOLERANCE_M`)
+  deeper than q^γ had it, except that a hand may always come to rest up to 3 cm inside the
+  hulls (:data:`DEFAULT_REST_M`; 0 for the forearm);
 - a failing arm's shape residual Δ_g (q^{γ+φ} = q^γ · Δ_g on the arm joints) is scaled down,
   Δ_g → nlerp(1, Δ_g, s), trying s in :data:`SCALES` and keeping the largest that passes
   (s = 0 is q^γ itself and always passes);
@@ -48,12 +49,14 @@ ARM_REGIONS: dict[str, tuple[int, ...]] = {
 SCALES: tuple[float, ...] = (0.75, 0.5, 0.25, 0.0)
 """The residual scales tried on a frame that fails, largest first."""
 
-DEFAULT_TOLERANCE_M: tuple[float, float] = (0.03, 0.005)
-"""How much deeper (metres) than under q^γ the correction may take a hand and a forearm. A hand
-that rests on the body lies a little inside the coarse hulls (the limb networks were trained to
-put a touching hand's nearest vertex on the surface); a forearm inside the body means the arm
-goes through it. Chosen on the training split (``benchmarks/guard_tolerance.py --split train``):
-the tightest pair whose contact error stayed within 5 % of the unguarded networks'."""
+DEFAULT_TOLERANCE_M = 0.005
+"""How much deeper (metres) than under q^γ the correction may take a hand or a forearm."""
+DEFAULT_REST_M: tuple[float, float] = (0.03, 0.0)
+"""How deep (metres) a hand and a forearm may lie inside the coarse hulls whatever q^γ did: a
+hand that rests on the body lies a little inside them (the limb networks were trained to put a
+touching hand's nearest vertex on the surface); a forearm inside the body means the arm goes
+through it. Chosen on the training split (``benchmarks/guard_tolerance.py --split train``): the
+tightest setting whose contact error stayed within 5 % of the unguarded networks'."""
 DEFAULT_SPREAD_FRAMES = 3
 
 
@@ -76,11 +79,12 @@ def _failing(dist: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     return np.stack([below[..., list(r)].any(axis=-1) for r in ARM_REGIONS.values()], axis=-1)
 
 
-def _tolerances(tolerance) -> np.ndarray:
-    """(4,) metres per region of :data:`.contact_features.REGIONS` from one value or a
-    (hand, forearm) pair."""
-    hand, fore = (tolerance, tolerance) if np.ndim(tolerance) == 0 else tuple(tolerance)
-    return np.array([hand if name.endswith("hand") else fore for name in CF.REGIONS], dtype=np.float64)
+def allowed_depth(dist_sem: np.ndarray, tolerance: float = DEFAULT_TOLERANCE_M,
+                  rest=DEFAULT_REST_M) -> np.ndarray:
+    """(…, 4) the deepest signed distance (metres) each region may have after the correction:
+    min(min(0, d_γ) − tolerance, −rest), with rest = (hand, forearm)."""
+    rest_r = np.array([rest[0] if name.endswith("hand") else rest[1] for name in CF.REGIONS], dtype=np.float64)
+    return np.minimum(np.minimum(dist_sem, 0.0) - float(tolerance), -rest_r)
 
 
 def _with_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -93,7 +97,7 @@ def _with_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -> n
 
 
 def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None,
-                tolerance: float | tuple[float, float] = DEFAULT_TOLERANCE_M,
+                tolerance: float = DEFAULT_TOLERANCE_M, rest=DEFAULT_REST_M,
                 spread_frames: int = DEFAULT_SPREAD_FRAMES) -> tuple[np.ndarray, GuardReport]:
     """``q_shape`` with each arm's shape residual scaled down where it buries the arm deeper than
     ``q_sem`` did (module docstring). ``geo``: the target's contact geometry (None: nothing to
@@ -108,7 +112,7 @@ def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None
     if dist_sem is None:
         dist_sem = CF.region_distances(geo, q_sem)[0]
     dist_shape = CF.region_distances(geo, q_shape)[0]
-    allowed = np.minimum(dist_sem, 0.0) - _tolerances(tolerance)          # (T, 4) per region
+    allowed = allowed_depth(dist_sem, tolerance, rest)                      # (T, 4) per region
     failing = _failing(dist_shape, allowed)                                 # (T, 2) per arm
     frames = np.flatnonzero(failing.any(axis=-1))
     if not len(frames):

@@ -36,10 +36,12 @@ class InferenceSettings:
                        smoothing_s: float, meta: dict, guard: bool = True) -> None:
         self.strength = float(strength)
         self.guard = bool(guard)
-        from .contact_guard import DEFAULT_TOLERANCE_M
+        from .contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
 
         self.guard_tolerance = DEFAULT_TOLERANCE_M
         """How much deeper (metres) the shape correction may take an arm than q^γ had it."""
+        self.guard_rest = DEFAULT_REST_M
+        """How deep (metres) a hand and a forearm may rest in the body whatever q^γ did."""
         self.joint_weights = joint_weights
         self.joint_modes = joint_modes
         blend_coefficients(joint_weights, joint_modes)  # validate early
@@ -225,7 +227,7 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
         known = [contact.target_distances.get(s) for s in range(0, motion.num_frames, step)]
         dist_sem = None if any(d is None for d in known) else np.concatenate(known)
         q_shape, report = guard_shape(contact_geometry(character), q_sem, q_shape, dist_sem=dist_sem,
-                                      tolerance=getattr(method, "guard_tolerance"))
+                                      tolerance=method.guard_tolerance, rest=method.guard_rest)
         guard_scale = report.scale
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
