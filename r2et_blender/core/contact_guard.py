@@ -4,8 +4,9 @@ target's body than the semantic pose q^γ had it.
 Why: the shape-aware limb networks learned from the training motions where hands touch the body,
 almost always in front (folded arms, hands on the belly). On a contact they rarely saw, such as a
 hand resting on the lower back, they can move the hand the way they learned, forward, which is
-into the back (measured: the validation clip ``bye_old`` retargeted from ``stocky_man`` had 63–77 %
-of the left arm's vertices inside the body, against 0–3 % under Copy). The networks cannot be
+into the back (``benchmarks/arm_penetration.py``: the validation clip ``bye_old`` performed by
+``stocky_man`` had 63–77 % of the left arm's vertices inside each of the six targets' bodies;
+Copy has 0–3 % on four of them). The networks cannot be
 asked on every user file whether they generalised; this check can.
 
 What it does, per frame and per arm (the hand and forearm regions of
