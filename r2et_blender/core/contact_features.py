@@ -57,7 +57,6 @@ _PAD_OFFSET = -1.0e3  # padded planes: normal 0, offset −1000 m, never the lar
 _CHUNK_POSES = 256  # poses per pass (keeps the per-part plane distances cache-sized)
 
 
-
 def farthest_points(points, count: int) -> np.ndarray:
     """Indices of ``count`` farthest-point samples of ``points`` (n, 3), starting from the point
     farthest from their centroid (deterministic); all indices when there are at most ``count``."""
@@ -161,7 +160,6 @@ def region_distances(geo: ContactGeometry, rotations, regions: int | None = None
     q = q.reshape(flat, skeleton.NUM_JOINTS, 4)
     dist = np.empty((flat, r_count))
     normal = np.empty((flat, r_count, 3))
-
     for start in range(0, flat, _CHUNK_POSES):
         sl = slice(start, start + _CHUNK_POSES)
         dist[sl], normal[sl] = _region_distances(geo, q[sl])

@@ -6,8 +6,8 @@ almost always in front (folded arms, hands on the belly). On a contact they rare
 hand resting on the lower back, they can move the hand the way they learned, forward, which is
 into the back (``benchmarks/arm_penetration.py``: the validation clip ``bye_old`` performed by
 ``stocky_man`` had 63–77 % of the left arm's vertices inside each of the six targets' bodies;
-Copy has 0–3 % on four of them). The networks cannot be
-asked on every user file whether they generalised; this check can.
+Copy has 0–3 % on four of them). The networks cannot be asked on every user file whether they
+generalised; this check can.
 
 What it does, per frame and per arm (the hand and forearm regions of
 :mod:`.contact_features`, measured on the target's coarse body hulls):
@@ -39,7 +39,7 @@ from . import contact_features as CF
 from . import quaternion as Q
 from . import skeleton, temporal
 
-__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "guard_shape"]
+__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "allowed_depth", "guard_shape"]
 
 ARM_REGIONS: dict[str, tuple[int, ...]] = {
     "left_arm": (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm")),

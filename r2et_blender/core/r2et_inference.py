@@ -34,10 +34,10 @@ class InferenceSettings:
 
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True) -> None:
-        self.strength = float(strength)
-        self.guard = bool(guard)
         from .contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
 
+        self.strength = float(strength)
+        self.guard = bool(guard)
         self.guard_tolerance = DEFAULT_TOLERANCE_M
         """How much deeper (metres) the shape correction may take an arm than q^γ had it."""
         self.guard_rest = DEFAULT_REST_M
