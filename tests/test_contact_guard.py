@@ -170,3 +170,12 @@ def test_retarget_guards_what_the_networks_return(character):
     assert (guarded.info["guard_scale"][:, 0] < 1.0).all() and (guarded.info["guard_scale"][:, 1] == 1.0).all()
     plain = r2et_inference.retarget(_Settings(False), motion, target, forward, phi)
     assert (depth(geo, plain.rotations, "left_arm") < -0.02).all() and plain.info["guard_scale"] is None
+
+
+def test_summary_for_the_user():
+    scale = np.ones((30, 2))
+    assert G.summary(None) == "" and G.summary(scale) == ""
+    scale[4:7, 0] = 0.5
+    scale[10, 1] = 0.0
+    assert G.summary(scale) == ("contact guard eased the shape correction: left arm on 3 of 30 frames, "
+                                "right arm on 1 of 30 frames")

@@ -39,7 +39,7 @@ from . import contact_features as CF
 from . import quaternion as Q
 from . import skeleton, temporal
 
-__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "allowed_depth", "guard_shape"]
+__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "allowed_depth", "guard_shape", "summary"]
 
 ARM_REGIONS: dict[str, tuple[int, ...]] = {
     "left_arm": (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm")),
@@ -148,3 +148,14 @@ def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None
             s_k = np.broadcast_to(scale[rows, k][:, None, None], res.shape[:-1] + (1,))
             out[np.ix_(rows, joints)] = Q.normalize(Q.multiply(qs, Q.nlerp(Q.identity(res.shape[:-1]), res, s_k)))
     return out, GuardReport(scale, int(len(frames)))
+
+
+def summary(scale) -> str:
+    """One line for the user about a result's ``guard_scale`` (T, 2): on how many frames the
+    guard scaled back each arm's shape correction; empty when it did nothing (or did not run)."""
+    if scale is None:
+        return ""
+    scale = np.asarray(scale)
+    counts = [(limb.replace("_", " "), int((scale[:, k] < 1.0).sum())) for k, limb in enumerate(ARM_REGIONS)]
+    parts = [f"{name} on {n} of {len(scale)} frames" for name, n in counts if n]
+    return f"contact guard eased the shape correction: {', '.join(parts)}" if parts else ""
