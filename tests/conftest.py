@@ -40,6 +40,23 @@ def empty_scene():
 
 
 @pytest.fixture(scope="session")
+def broad_character():
+    """A synthetic character with a broad torso (training.synthetic), for the contact tests."""
+    from r2et_blender.training import synthetic
+
+    return synthetic.synthetic_character("broad", width=1.4, limb_radius=0.05, resolution=8)
+
+
+@pytest.fixture(scope="session")
+def broad_geo(broad_character):
+    """The contact geometry (core.contact_features) of :func:`broad_character`."""
+    from r2et_blender.core import contact_features
+
+    c = broad_character
+    return contact_features.geometry(c.offsets, c.vertices, c.weights)
+
+
+@pytest.fixture(scope="session")
 def shared_dir() -> Path:
     """The shared material folder (``$R2ET_SHARED``, else ``<repo>/../shared``); skips if absent."""
     env = os.environ.get("R2ET_SHARED")
