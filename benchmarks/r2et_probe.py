@@ -6,6 +6,7 @@ full benchmark): Copy against the R²ET variants on a few windows.
 
 ``--skeleton``: semantic error and jitter of the skeleton-aware module alone (w/oGW), no meshes
 (about 20 s); mean, median, 90th percentile and the share of samples better than Copy.
+``--split train``: the same on the training cast and training windows (how well the networks fit).
 Otherwise: the benchmark's measures (penetration, contact, semantic, MSE, jitter) for Copy, full
 R²ET, w/oGW and w/oW through ``bench.runner`` on ``--windows`` windows × ``--pairs`` pairs
 (about 1 min for 8 × 3). Needs the dataset cache (``python -m r2et_blender dataset``).
@@ -77,6 +78,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skeleton", action="store_true", help="skeleton-aware module only, no meshes")
     ap.add_argument("--windows", type=int, default=None, help="windows (default 40 with --skeleton, else 8)")
     ap.add_argument("--pairs", type=int, default=3, help="pairs per window for the mesh probe")
+    ap.add_argument("--split", choices=("val", "train"), default="val",
+                    help="val: unseen characters and motions; train: the training cast on training windows")
     ap.add_argument("--cache", type=Path, default=REPO / ".cache")
     args = ap.parse_args(argv)
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
@@ -88,8 +91,8 @@ def main(argv=None) -> int:
     from r2et_blender.core.model import R2ETMethod
 
     model = load(args.weights)
-    chars = cli.load_file_characters(cli.bundled_characters("val"))
-    motions = cli.load_cached_motions(args.cache, "val")
+    chars = cli.load_file_characters(cli.bundled_characters(args.split))
+    motions = cli.load_cached_motions(args.cache, args.split)
     if args.skeleton:
         wins = [w for bm in motions for w in runner.windows_of(bm.motion)]
         pick = np.linspace(0, len(wins) - 1, args.windows or 40).round().astype(int)

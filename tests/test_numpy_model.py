@@ -509,6 +509,29 @@ def test_identity_residual_matches_torch(tmp_path):
     assert max(diffs.values()) < TOL, diffs
 
 
+def test_semantic_inputs_reach_both_backends_and_change_the_skeleton_output(tmp_path):
+    cfg = preset_config("cpu")
+    cfg.semantic_inputs = True
+    torch.manual_seed(4)
+    model = R2ET(cfg, real_normalization(1))
+    g = torch.Generator().manual_seed(5)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.05)
+    model.eval()
+    assert model.skeleton_module.q_encoder.embed.in_features == 10
+    net = NumpyR2ET.load(export_numpy(tmp_path / "semantic.npz", model))
+    assert net.config["semantic_inputs"] is True
+    args = inputs(np.random.default_rng(9), 2, 3)
+    out_t = torch_forward(model, args)
+    diffs = max_diff(out_t, net.forward(*args))
+    assert max(diffs.values()) < TOL, diffs
+    # the inputs carry the target skeleton into the rotation tokens: zeroing their weights changes q^γ
+    with torch.no_grad():
+        model.skeleton_module.q_encoder.embed.weight[:, 4:] = 0.0
+    assert float((torch_forward(model, args).q_sem - out_t.q_sem).abs().max()) > 1e-4
+
+
 def contact_model(seed: int = 5) -> R2ET:
     cfg = preset_config("cpu")
     cfg.contact_features = True

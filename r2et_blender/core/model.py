@@ -37,6 +37,8 @@ from .torch_ops import qmul, qnormalize
 from . import skeleton
 from .contact_features import NUM_FEATURES as NUM_CONTACT_FEATURES
 from .contact_features import absent as _absent_contact
+from .semantic_inputs import NUM_INPUTS as NUM_SEMANTIC_INPUTS
+from .semantic_inputs import semantic_inputs_torch
 from .errors import R2ETError
 from .numpy_model import SKELETON_RESIDUALS
 from .types import Character, Motion, RetargetResult
@@ -124,6 +126,11 @@ class R2ETConfig:
     contact features of :mod:`.contact_features` (where the target's hands and forearms are
     relative to its body under q^γ, and whether the source's hands touch the source's body), so
     that they can tell a hand resting on the body from one sinking into it."""
+    semantic_inputs: bool = False
+    """This project's addition (False = the reference): ΔF_s's per-joint tokens also carry the
+    :mod:`.semantic_inputs` of the Copy (the gradient of the semantic loss with respect to each
+    joint's residual rotation, and the joint's position on the target), computed in the same pass
+    from q_A and the two skeletons."""
     strength: float = 0.8
     """Default global blend strength k at inference (k = 1 in training)."""
     # Discriminator (stage 1)
@@ -245,6 +252,10 @@ PRESETS: dict[str, R2ETConfig] = {
         # (core/contact_features.py): without it they could not tell a hand resting on the belly from
         # one sinking into it, and either left every arm alone or pushed every arm out.
         contact_features=True,
+        # ΔF_s also sees the semantic loss's gradient at the Copy and the Copy's joint positions
+        # (core/semantic_inputs.py): trained without them it stayed within 3 % of Copy's semantic
+        # error on the validation split; 900 steps with them: −11.5 % (without: +5.8 %).
+        semantic_inputs=True,
     ),
 }
 
@@ -453,7 +464,8 @@ def mlp(sizes: Sequence[int], dropout: float) -> nn.Sequential:
 
 class SkeletonAwareModule(nn.Module):
     """ΔF_s: standardised q_A (B, T, 22, 4) and standardised skeletons γ_A, γ_B (B, 22, 3) →
-    raw Δq_s (B, T, 22, 4) (to be de-standardised and normalised by the caller).
+    raw Δq_s (B, T, 22, 4) (to be de-standardised and normalised by the caller). With the
+    config's ``semantic_inputs`` each joint token is [q_j, the 6 :mod:`.semantic_inputs`].
 
     The skeleton codes are computed once per sequence and shared by its frames.
     """
@@ -461,7 +473,8 @@ class SkeletonAwareModule(nn.Module):
     def __init__(self, config: R2ETConfig):
         super().__init__()
         c = config
-        self.q_encoder = TokenEncoder(4, c.q_token, c.q_width, c.q_heads, c.q_mlp, c.q_layers, c.dropout)
+        q_in = 4 + (NUM_SEMANTIC_INPUTS if c.semantic_inputs else 0)
+        self.q_encoder = TokenEncoder(q_in, c.q_token, c.q_width, c.q_heads, c.q_mlp, c.q_layers, c.dropout)
         self.skel_encoder = TokenEncoder(3, c.skel_token, c.skel_width, c.skel_heads, c.skel_mlp,
                                          c.skel_layers, c.dropout)
         width = c.embed_width
@@ -474,8 +487,8 @@ class SkeletonAwareModule(nn.Module):
                 self.decoder[-1].bias.zero_()
 
     def forward(self, q: torch.Tensor, gamma_a: torch.Tensor, gamma_b: torch.Tensor) -> torch.Tensor:
-        b, t, j, _ = q.shape
-        zq = self.q_encoder(q.reshape(b * t, j, 4))                       # (B·T, 22, Wq)
+        b, t, j, c = q.shape
+        zq = self.q_encoder(q.reshape(b * t, j, c))                       # (B·T, 22, Wq)
         zs = self.skel_encoder(torch.cat((gamma_a, gamma_b), dim=0))      # (2B, 22, Ws)
         za, zb = zs[:b], zs[b:]
         # decoder(√W·[zq, za, zb] + PE): the first layer is linear, so its skeleton and
@@ -492,8 +505,8 @@ class SkeletonAwareModule(nn.Module):
 
     def forward_reference(self, q: torch.Tensor, gamma_a: torch.Tensor, gamma_b: torch.Tensor) -> torch.Tensor:
         """:meth:`forward` written literally (per-frame concatenation); for tests."""
-        b, t, j, _ = q.shape
-        zq = self.q_encoder(q.reshape(b * t, j, 4))
+        b, t, j, c = q.shape
+        zq = self.q_encoder(q.reshape(b * t, j, c))
         zs = self.skel_encoder(torch.cat((gamma_a, gamma_b), dim=0))
         ws = zs.shape[-1]
         za = zs[:b, None].expand(b, t, j, ws).reshape(b * t, j, ws)
@@ -705,7 +718,11 @@ class R2ET(nn.Module):
         g_b = norm.standardize_offsets(gamma_B)
 
         # ΔF_s
-        raw_s = self.skeleton_module(norm.standardize_q(q_A), g_a, g_b)
+        q_tokens = norm.standardize_q(q_A)
+        if self.config.semantic_inputs:
+            extra = semantic_inputs_torch(q_A, gamma_A, gamma_B).to(q_tokens.dtype)
+            q_tokens = torch.cat((q_tokens, extra), dim=-1)
+        raw_s = self.skeleton_module(q_tokens, g_a, g_b)
         if self.config.skeleton_residual == "identity":
             ident = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=raw_s.dtype, device=raw_s.device)
             dq_s = quat_normalize(raw_s * norm.q_std + ident)

@@ -37,7 +37,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import contact_features, skeleton
+from . import contact_features, semantic_inputs, skeleton
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
 from .r2et_inference import DEFAULT_SMOOTHING_S, InferenceSettings
@@ -284,7 +284,8 @@ def _expected_shapes(cfg: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
         for k, idx in enumerate(_mlp_layer_indices(len(sizes) - 1, dropout)):
             linear(f"{prefix}.{idx}", sizes[k], sizes[k + 1])
 
-    encoder("skeleton_module.q_encoder", 4, cfg["q_token"], cfg["q_width"], cfg["q_mlp"], cfg["q_layers"])
+    q_in = 4 + (semantic_inputs.NUM_INPUTS if cfg.get("semantic_inputs") else 0)
+    encoder("skeleton_module.q_encoder", q_in, cfg["q_token"], cfg["q_width"], cfg["q_mlp"], cfg["q_layers"])
     encoder("skeleton_module.skel_encoder", 3, cfg["skel_token"], cfg["skel_width"], cfg["skel_mlp"],
             cfg["skel_layers"])
     width = cfg["q_width"] + 2 * cfg["skel_width"]
@@ -328,6 +329,10 @@ def _read_config(name: str, raw: Any) -> dict[str, Any]:
     if not isinstance(contact, bool):
         raise R2ETError(f"{name} has an invalid config: contact_features = {contact!r}")
     cfg["contact_features"] = contact
+    sem = cfg.get("semantic_inputs", False)  # absent in files written before the field
+    if not isinstance(sem, bool):
+        raise R2ETError(f"{name} has an invalid config: semantic_inputs = {sem!r}")
+    cfg["semantic_inputs"] = sem
     for what in ("q", "skel"):
         heads = cfg[f"{what}_heads"]
         if cfg[f"{what}_token"] % heads or cfg[f"{what}_width"] % heads:
@@ -499,8 +504,8 @@ class NumpyR2ET:
 
     def skeleton_module(self, q_std: np.ndarray, g_a: np.ndarray, g_b: np.ndarray) -> np.ndarray:
         """ΔF_s on standardised inputs → raw Δq_s (B, T, 22, 4)."""
-        b, t, j, _ = q_std.shape
-        zq = self._encode(q_std.reshape(b * t, j, 4), self._q_encoder)     # (B·T, 22, Wq)
+        b, t, j, c = q_std.shape
+        zq = self._encode(q_std.reshape(b * t, j, c), self._q_encoder)     # (B·T, 22, Wq)
         zs = self._encode(np.concatenate((g_a, g_b), axis=0), self._skel_encoder)
         za, zb = zs[:b], zs[b:]
         s = self.embed_scale
@@ -546,7 +551,11 @@ class NumpyR2ET:
         g_b = (gamma_B - self._off_mean) / self._off_std
 
         # ΔF_s
-        raw_s = self.skeleton_module(self.standardize_q(q_A), g_a, g_b)
+        q_tokens = self.standardize_q(q_A)
+        if self.config.get("semantic_inputs"):
+            extra = semantic_inputs.semantic_inputs(q_A, gamma_A[:, None], gamma_B[:, None]).astype(dt)
+            q_tokens = np.concatenate((q_tokens, extra), axis=-1)
+        raw_s = self.skeleton_module(q_tokens, g_a, g_b)
         origin = self._q_mean if self.config.get("skeleton_residual", "data_mean") == "data_mean" else _IDENTITY
         dq_s = qnormalize(raw_s * self._q_std + origin.astype(raw_s.dtype))
         q_sem = qmul(q_A, dq_s)

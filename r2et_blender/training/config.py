@@ -315,9 +315,10 @@ def _cpu() -> TrainConfig:
     return TrainConfig(
         preset="cpu",
         model=preset_config("cpu").to_dict(),
-        # 4800 + 2400 steps: ≈ 60 min with 2 threads on the idle machine, ≈ 86 min with 1 thread
-        # (see STEP_SECONDS; stage 2 computes the contact features of every batch).
-        stage1=StageConfig(epochs=16, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=11),
+        # 3000 + 2400 steps (see STEP_SECONDS; stage 2 computes the contact features of every batch).
+        # Stage 1 had 16 epochs before ΔF_s saw the semantic inputs; with them 3 epochs already beat
+        # the 16 without, and the shorter stage 1 keeps both stages within the budget.
+        stage1=StageConfig(epochs=10, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=7),
         stage2=StageConfig(epochs=8, steps_per_epoch=300, batch_size=16, lr=1e-3, lr_decay_epoch=6),
         # With 10 training characters the skeleton-aware module memorised them: on unseen ones its
         # semantic error was worse than Copy's (4.67 vs 3.71 ×1000), on seen ones better (2.53 vs 3.28).
