@@ -107,8 +107,9 @@ def test_parameter_counts():
     assert counts["shape_module"] == 499_752
     assert counts["gate"] == 512_790
     cpu = R2ET(preset_config("cpu")).parameter_counts()
-    assert cpu["skeleton_module"] == 153_924
-    assert cpu["total"] == 510_978
+    # 153,924 + 6 × 64 for the semantic inputs in the rotation tokens' embedding
+    assert cpu["skeleton_module"] == 154_308
+    assert cpu["total"] == 511_362
     assert cpu["shape_module"] == 194_088 and cpu["gate"] == 162_966
     assert count_parameters(Discriminator()) == 27_569
 

@@ -412,9 +412,10 @@ def test_stage2_objective_matches_autograd_definition(motions, train_chars):
 # ============================================================================ training
 
 
-def test_overfit_fixed_batch(motions, train_chars):
+@pytest.mark.parametrize("semantic_inputs", [False, True])
+def test_overfit_fixed_batch(motions, train_chars, semantic_inputs):
     cfg = tiny_config(stage1=StageConfig(1, 1, 4, 3e-3, 0), stage2=StageConfig(1, 1, 4, 3e-3, 0),
-                      model=dict(TINY_MODEL, gate_ones_prob=0.0))
+                      model=dict(TINY_MODEL, gate_ones_prob=0.0, semantic_inputs=semantic_inputs))
     tr = Trainer(cfg, "unused", motions, train_chars, progress=False)
     tr.model.set_normalization(compute_normalization(motions, train_chars))
     batch = tr.sampler.batch(np.random.default_rng(0), np.arange(4) % motions.num_windows)

@@ -235,7 +235,7 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
 PRESETS: dict[str, R2ETConfig] = {
     # Reference sizes: ΔF_s 445,892 parameters, ΔF_g 499,752, F_w 512,790 (1,458,434 in all).
     "paper": R2ETConfig(),
-    # CPU-sized: ΔF_s 153,924, ΔF_g 194,088, F_w 162,966 (510,978 in all; ~2 MB float32).
+    # CPU-sized: ΔF_s 154,308, ΔF_g 194,088, F_w 162,966 (511,362 in all; ~2 MB float32).
     "cpu": R2ETConfig(
         name="cpu",
         q_token=64, q_width=128, q_heads=4, q_mlp=256,
