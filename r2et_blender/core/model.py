@@ -720,7 +720,8 @@ class R2ET(nn.Module):
         # ΔF_s
         q_tokens = norm.standardize_q(q_A)
         if self.config.semantic_inputs:
-            extra = semantic_inputs_torch(q_A, gamma_A, gamma_B).to(q_tokens.dtype)
+            # in float64, as the numpy backend computes them, so that both feed the same numbers
+            extra = semantic_inputs_torch(q_A.double(), gamma_A.double(), gamma_B.double()).to(q_tokens.dtype)
             q_tokens = torch.cat((q_tokens, extra), dim=-1)
         raw_s = self.skeleton_module(q_tokens, g_a, g_b)
         if self.config.skeleton_residual == "identity":
