@@ -492,16 +492,21 @@ def test_files_without_the_residual_field_use_the_reference_de_standardisation(t
     assert max(max_diff(torch_forward(model, args), net.forward(*args)).values()) < TOL
 
 
-def test_identity_residual_matches_torch(tmp_path):
-    cfg = preset_config("cpu")
-    cfg.skeleton_residual = "identity"
-    torch.manual_seed(2)
-    model = R2ET(cfg, real_normalization(1))
-    g = torch.Generator().manual_seed(3)
+def perturbed_model(cfg, seed: int, normalization_seed: int) -> R2ET:
+    """R2ET(cfg) with real statistics and every weight moved by N(0, 0.05) (eval mode)."""
+    torch.manual_seed(seed)
+    model = R2ET(cfg, real_normalization(normalization_seed))
+    g = torch.Generator().manual_seed(seed + 1)
     with torch.no_grad():
         for p in model.parameters():
             p.add_(torch.randn(p.shape, generator=g) * 0.05)
-    model.eval()
+    return model.eval()
+
+
+def test_identity_residual_matches_torch(tmp_path):
+    cfg = preset_config("cpu")
+    cfg.skeleton_residual = "identity"
+    model = perturbed_model(cfg, 2, 1)
     net = NumpyR2ET.load(export_numpy(tmp_path / "identity.npz", model))
     assert net.config["skeleton_residual"] == "identity"
     args = inputs(np.random.default_rng(8), 2, 3)
@@ -512,13 +517,7 @@ def test_identity_residual_matches_torch(tmp_path):
 def test_semantic_inputs_reach_both_backends_and_change_the_skeleton_output(tmp_path):
     cfg = preset_config("cpu")
     cfg.semantic_inputs = True
-    torch.manual_seed(4)
-    model = R2ET(cfg, real_normalization(1))
-    g = torch.Generator().manual_seed(5)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(torch.randn(p.shape, generator=g) * 0.05)
-    model.eval()
+    model = perturbed_model(cfg, 4, 1)
     assert model.skeleton_module.q_encoder.embed.in_features == 10
     net = NumpyR2ET.load(export_numpy(tmp_path / "semantic.npz", model))
     assert net.config["semantic_inputs"] is True
@@ -535,13 +534,7 @@ def test_semantic_inputs_reach_both_backends_and_change_the_skeleton_output(tmp_
 def contact_model(seed: int = 5) -> R2ET:
     cfg = preset_config("cpu")
     cfg.contact_features = True
-    torch.manual_seed(seed)
-    model = R2ET(cfg, real_normalization(2))
-    g = torch.Generator().manual_seed(seed + 1)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(torch.randn(p.shape, generator=g) * 0.05)
-    return model.eval()
+    return perturbed_model(cfg, seed, 2)
 
 
 def test_contact_features_reach_both_backends_and_change_the_shape_output(tmp_path):

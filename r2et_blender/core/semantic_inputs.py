@@ -118,15 +118,12 @@ def semantic_inputs_torch(q, offsets_src, offsets_tgt):
         _, pos_a = forward_kinematics(q, offs_a, root=zero)
         world, pos_b = forward_kinematics(q, offs_b, root=zero)
 
-        def smat(p, diff=None):
-            diff = p[..., :, None, :] - p[..., None, :, :] if diff is None else diff
-            d = diff.norm(dim=-1)
-            return d, d / d.sum(-1, keepdim=True).clamp_min(1e-12)
-
+        d_a = (pos_a[..., :, None, :] - pos_a[..., None, :, :]).norm(dim=-1)
         diff = pos_b[..., :, None, :] - pos_b[..., None, :, :]
-        d, s = smat(pos_b, diff)
+        d = diff.norm(dim=-1)
         r = d.sum(-1, keepdim=True).clamp_min(1e-12)
-        e = 2.0 * (s - smat(pos_a)[1])
+        s = d / r
+        e = 2.0 * (s - d_a / d_a.sum(-1, keepdim=True).clamp_min(1e-12))
         g = (e - (e * s).sum(-1, keepdim=True)) / r
         h = g + g.transpose(-1, -2)
         grad = (h[..., None] * diff / d.clamp_min(1e-12)[..., None]).sum(-2)
