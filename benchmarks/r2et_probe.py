@@ -7,6 +7,8 @@ full benchmark): Copy against the R²ET variants on a few windows.
 ``--skeleton``: semantic error and jitter of the skeleton-aware module alone (w/oGW), no meshes
 (about 20 s); mean, median, 90th percentile and the share of samples better than Copy.
 ``--split train``: the same on the training cast and training windows (how well the networks fit).
+``--motions train|val``: the windows of another split than the characters' (default: the same), to
+tell unseen bodies from unseen motions, e.g. ``--split val --motions train``.
 Otherwise: the benchmark's measures (penetration, contact, semantic, MSE, jitter) for Copy, full
 R²ET, w/oGW and w/oW through ``bench.runner`` on ``--windows`` windows × ``--pairs`` pairs
 (about 1 min for 8 × 3). Needs the dataset cache (``python -m r2et_blender dataset``).
@@ -80,6 +82,8 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", type=int, default=3, help="pairs per window for the mesh probe")
     ap.add_argument("--split", choices=("val", "train"), default="val",
                     help="val: unseen characters and motions; train: the training cast on training windows")
+    ap.add_argument("--motions", choices=("val", "train"), default=None,
+                    help="the motions' split (default: --split's)")
     ap.add_argument("--cache", type=Path, default=REPO / ".cache")
     args = ap.parse_args(argv)
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
@@ -92,7 +96,7 @@ def main(argv=None) -> int:
 
     model = load(args.weights)
     chars = cli.load_file_characters(cli.bundled_characters(args.split))
-    motions = cli.load_cached_motions(args.cache, args.split)
+    motions = cli.load_cached_motions(args.cache, args.motions or args.split)
     if args.skeleton:
         wins = [w for bm in motions for w in runner.windows_of(bm.motion)]
         pick = np.linspace(0, len(wins) - 1, args.windows or 40).round().astype(int)

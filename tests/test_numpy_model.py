@@ -566,6 +566,34 @@ def test_contact_features_reach_both_backends_and_change_the_shape_output(tmp_pa
         net.forward(*args, contact=lambda q: feats[:, :2])
 
 
+def test_contact_pull_inputs_reach_both_backends_and_change_the_shape_output(tmp_path):
+    from r2et_blender.core import contact_features as CF
+    from dataclasses import replace
+
+    from r2et_blender.core import contact_pull as CP
+
+    cfg = preset_config("cpu")
+    cfg.contact_features = cfg.contact_pull = True
+    model = perturbed_model(cfg, 8, 2)
+    assert model.gate.net[0].in_features == J * 10 + CF.NUM_FEATURES + CP.NUM_INPUTS
+    net = NumpyR2ET.load(export_numpy(tmp_path / "pull.npz", model))
+    assert net.config["contact_pull"] is True
+    args = inputs(np.random.default_rng(11), 2, 4)
+    feats = np.random.default_rng(12).uniform(-1, 1, size=(2, 4, CF.NUM_FEATURES)).astype(np.float32)
+    with torch.no_grad():
+        ref = model(*(torch.as_tensor(x) for x in args), contact=lambda q: torch.as_tensor(feats))
+    out = net.forward(*args, contact=lambda q: feats)
+    assert max(max_diff(ref, out).values()) < TOL
+    # the inputs depend on the pose: zeroing their weights in the first layers changes the output
+    with torch.no_grad():
+        for layer in [m[0] for m in model.shape_module.limbs.values()] + [model.gate.net[0]]:
+            layer.weight[:, -CP.NUM_INPUTS:] = 0.0
+        cut = model(*(torch.as_tensor(x) for x in args), contact=lambda q: torch.as_tensor(feats))
+    assert float((cut.dq_g - ref.dq_g).abs().max()) > 1e-4 and float((cut.w - ref.w).abs().max()) > 1e-4
+    with pytest.raises(R2ETError, match="contact_pull needs contact_features"):
+        replace(cfg, contact_features=False)
+
+
 def test_contact_methods_agree_with_and_without_a_performer_body(tmp_path):
     model = contact_model(7)
     net = NumpyR2ET.load(export_numpy(tmp_path / "contact.npz", model))

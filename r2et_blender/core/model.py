@@ -37,6 +37,8 @@ from .torch_ops import qmul, qnormalize
 from . import skeleton
 from .contact_features import NUM_FEATURES as NUM_CONTACT_FEATURES
 from .contact_features import absent as _absent_contact
+from .contact_pull import NUM_INPUTS as NUM_PULL_INPUTS
+from .contact_pull import pull_inputs_torch
 from .semantic_inputs import NUM_INPUTS as NUM_SEMANTIC_INPUTS
 from .semantic_inputs import semantic_inputs_torch
 from .errors import R2ETError
@@ -126,6 +128,10 @@ class R2ETConfig:
     contact features of :mod:`.contact_features` (where the target's hands and forearms are
     relative to its body under q^γ, and whether the source's hands touch the source's body), so
     that they can tell a hand resting on the body from one sinking into it."""
+    contact_pull: bool = False
+    """This project's addition (needs ``contact_features``): ΔF_g and F_w also see the
+    :mod:`.contact_pull` inputs, the derivative of each hand's and forearm's distance to the body
+    with respect to a residual rotation of each arm joint, in the joint's own frame."""
     semantic_inputs: bool = False
     """This project's addition (False = the reference): ΔF_s's per-joint tokens also carry the
     :mod:`.semantic_inputs` of the Copy (the gradient of the semantic loss with respect to each
@@ -167,6 +173,8 @@ class R2ETConfig:
         for name in ("dropout", "shape_dropout", "gate_dropout"):
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise R2ETError(f"R²ET config: {name} must lie in [0, 1)")
+        if self.contact_pull and not self.contact_features:
+            raise R2ETError("R²ET config: contact_pull needs contact_features")
         if self.skeleton_residual not in SKELETON_RESIDUALS:
             raise R2ETError(f"R²ET config: skeleton_residual must be one of {', '.join(SKELETON_RESIDUALS)}")
         if not 0.0 <= float(self.gate_ones_prob) <= 1.0:
@@ -284,8 +292,9 @@ def absent_features(lead: tuple[int, ...]) -> torch.Tensor:
 
 def input_width(config: R2ETConfig) -> int:
     """Per-frame input width of ΔF_g's limb MLPs and of F_w: 22 × 10, plus the contact features
-    when the config has them."""
-    return NUM_JOINTS * 10 + (NUM_CONTACT_FEATURES if config.contact_features else 0)
+    when the config has them, plus the contact pull inputs when it has those."""
+    return (NUM_JOINTS * 10 + (NUM_CONTACT_FEATURES if config.contact_features else 0)
+            + (NUM_PULL_INPUTS if config.contact_pull else 0))
 
 
 def quat_canonical(q: torch.Tensor) -> torch.Tensor:
@@ -745,6 +754,9 @@ class R2ET(nn.Module):
             feats = torch.as_tensor(feats, dtype=shape_in.dtype, device=shape_in.device)
             if tuple(feats.shape) != (b, t, NUM_CONTACT_FEATURES):
                 raise ValueError(f"contact features must be ({b}, {t}, {NUM_CONTACT_FEATURES}), got {tuple(feats.shape)}")
+            if self.config.contact_pull:  # in float64, as the numpy backend computes them
+                pull = pull_inputs_torch(q_sem_d.double(), gamma_B.double(), feats.double()).to(feats.dtype)
+                feats = torch.cat((feats, pull), dim=-1)
             shape_in = torch.cat((shape_in, feats), dim=-1)
             gate_in = torch.cat((gate_in, feats), dim=-1)
 

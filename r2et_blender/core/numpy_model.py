@@ -37,7 +37,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import contact_features, semantic_inputs, skeleton
+from . import contact_features, contact_pull, semantic_inputs, skeleton
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
 from .r2et_inference import DEFAULT_SMOOTHING_S, InferenceSettings
@@ -290,7 +290,8 @@ def _expected_shapes(cfg: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
             cfg["skel_layers"])
     width = cfg["q_width"] + 2 * cfg["skel_width"]
     mlp("skeleton_module.decoder", [width, *cfg["decoder_hidden"], 4], 0.0)
-    in_dim = NUM_JOINTS * 10 + (contact_features.NUM_FEATURES if cfg.get("contact_features") else 0)
+    in_dim = (NUM_JOINTS * 10 + (contact_features.NUM_FEATURES if cfg.get("contact_features") else 0)
+              + (contact_pull.NUM_INPUTS if cfg.get("contact_pull") else 0))
     for name, joints in skeleton.LIMB_JOINTS.items():
         mlp(f"shape_module.limbs.{name}", [in_dim, *cfg["shape_hidden"], 4 * len(joints)],
             cfg["shape_dropout"])
@@ -333,6 +334,10 @@ def _read_config(name: str, raw: Any) -> dict[str, Any]:
     if not isinstance(sem, bool):
         raise R2ETError(f"{name} has an invalid config: semantic_inputs = {sem!r}")
     cfg["semantic_inputs"] = sem
+    pull = cfg.get("contact_pull", False)  # absent in files written before the field
+    if not isinstance(pull, bool) or (pull and not contact):
+        raise R2ETError(f"{name} has an invalid config: contact_pull = {pull!r} (it needs contact_features)")
+    cfg["contact_pull"] = pull
     for what in ("q", "skel"):
         heads = cfg[f"{what}_heads"]
         if cfg[f"{what}_token"] % heads or cfg[f"{what}_width"] % heads:
@@ -572,6 +577,9 @@ class NumpyR2ET:
             if feats.shape != (b, t, contact_features.NUM_FEATURES):
                 raise ValueError(f"contact features must be ({b}, {t}, {contact_features.NUM_FEATURES}),"
                                  f" got {feats.shape}")
+            if self.config.get("contact_pull"):
+                pull = contact_pull.pull_inputs(q_sem, gamma_B, feats)
+                feats = np.concatenate((feats, pull.astype(dt)), axis=-1)
             shape_in = np.concatenate((shape_in, feats), axis=-1)
             gate_in = np.concatenate((gate_in, feats), axis=-1)
 
