@@ -7,6 +7,7 @@ full benchmark): Copy against the R²ET variants on a few windows.
 ``--skeleton``: semantic error and jitter of the skeleton-aware module alone (w/oGW), no meshes
 (about 20 s); mean, median, 90th percentile and the share of samples better than Copy.
 ``--split train``: the same on the training cast and training windows (how well the networks fit).
+``--no-step``: the R²ET variants without the contact step (``core/contact_step.py``).
 ``--motions train|val``: the windows of another split than the characters' (default: the same), to
 tell unseen bodies from unseen motions, e.g. ``--split val --motions train``.
 Otherwise: the benchmark's measures (penetration, contact, semantic, MSE, jitter) for Copy, full
@@ -84,6 +85,8 @@ def main(argv=None) -> int:
                     help="val: unseen characters and motions; train: the training cast on training windows")
     ap.add_argument("--motions", choices=("val", "train"), default=None,
                     help="the motions' split (default: --split's)")
+    ap.add_argument("--no-step", action="store_true",
+                    help="the R²ET variants without the contact step (what the networks alone do)")
     ap.add_argument("--cache", type=Path, default=REPO / ".cache")
     args = ap.parse_args(argv)
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
@@ -102,8 +105,9 @@ def main(argv=None) -> int:
         pick = np.linspace(0, len(wins) - 1, args.windows or 40).round().astype(int)
         skeleton_probe(model, chars, [wins[i] for i in pick])
         return 0
-    extra = {"r2et": R2ETMethod(model), "r2et_wo_gw": R2ETMethod(model, strength=0.0),
-             "r2et_wo_w": R2ETMethod(model, joint_modes="fixed", joint_weights=1.0)}
+    step = not args.no_step
+    extra = {"r2et": R2ETMethod(model, contact_step=step), "r2et_wo_gw": R2ETMethod(model, strength=0.0),
+             "r2et_wo_w": R2ETMethod(model, joint_modes="fixed", joint_weights=1.0, contact_step=step)}
     r = runner.evaluate(motions, chars, ["copy", *extra], extra_methods=extra, max_windows=args.windows or 8,
                         pairs_per_window=args.pairs, frame_step=4, progress=False)
     for name, v in r["methods"].items():

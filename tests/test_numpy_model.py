@@ -313,7 +313,7 @@ def test_register_numpy_methods(cpu_model):
     saved = dict(methods._REGISTRY)
     try:
         register_numpy_methods(path)
-        got = {name: methods.get_method(name) for name in ("r2et", "r2et_wo_gw", "r2et_wo_w", "r2et_no_guard")}
+        got = {name: methods.get_method(name) for name in methods.R2ET_VARIANTS}
         assert all(isinstance(m, NumpyR2ETMethod) for m in got.values())
         assert got["r2et"].model is got["r2et_wo_w"].model  # loaded once
         assert got["r2et_wo_gw"].label == "R²ET w/o shape & gate"
@@ -335,6 +335,10 @@ def test_register_numpy_methods(cpu_model):
         assert unguarded.method == "r2et_no_guard" and unguarded.info["guard_scale"] is None
         if (full.info["guard_scale"] == 1.0).all():
             assert np.array_equal(unguarded.rotations, full.rotations)
+        # the contact step is on by default; the variant without it keeps everything else
+        assert got["r2et"].contact_step and not got["r2et_no_step"].contact_step and got["r2et_no_step"].guard
+        assert got["r2et_no_step"].label == "R²ET w/o contact step"
+        assert got["r2et_no_step"].retarget(motion, target).info["contact_step"] is None
     finally:
         methods._REGISTRY.clear()
         methods._REGISTRY.update(saved)

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import bpy
 
-from ..core import contact_guard
+from ..core import contact_guard, contact_step
 from ..core import methods as methods_mod
 from ..core import readout as readout_mod
 from ..core.errors import R2ETError, RigError
@@ -169,7 +169,8 @@ def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float |
         frame_start=motion.frame_start, scene_fps=scene_fps,
     )
     # The balance sliders' cache (R²ET intermediates on the result action); never fails the run.
-    note = "; ".join(n for n in (note, contact_guard.summary(result.info.get("guard_scale")), balance.store_result(
+    note = "; ".join(n for n in (note, contact_step.summary(result.info.get("contact_step")),
+                                 contact_guard.summary(result.info.get("guard_scale")), balance.store_result(
         target_obj, written.action, character.rig, result, frame_start=motion.frame_start, scene_fps=scene_fps)) if n)
     return RetargetReport(
         source=source_obj.name, target=target_obj.name, method=method_obj.name, action=written.action.name,

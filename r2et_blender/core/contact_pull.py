@@ -38,7 +38,8 @@ from . import kinematics
 from . import quaternion as Q
 from . import skeleton
 
-__all__ = ["PULL_SCALE", "ARM_OF_REGION", "NUM_INPUTS", "region_points", "pull_inputs", "pull_inputs_torch"]
+__all__ = ["PULL_SCALE", "ARM_OF_REGION", "NUM_INPUTS", "region_points", "distance_jacobian", "pull_inputs",
+           "pull_inputs_torch"]
 
 PULL_SCALE = 25.0
 """Brings the inputs near a standard deviation of 1 (measured on Copy poses of training windows on
@@ -61,6 +62,16 @@ def region_points(pos: np.ndarray) -> np.ndarray:
     return 0.5 * (pos[..., _REGION_ENDS[:, 0], :] + pos[..., _REGION_ENDS[:, 1], :])
 
 
+def distance_jacobian(world: np.ndarray, joint_pos: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(..., J, 3) the derivative of a point's signed distance along ``normal`` (..., 3) with
+    respect to a small residual rotation composed on the right of each of J joints, as a
+    rotation vector in the joint's own frame: R_jᵀ ((x − p_j) × n), with the joints' world
+    rotations ``world`` (..., J, 4), their positions ``joint_pos`` (..., J, 3) and the point x
+    ``point`` (..., 3) moved by all of them (metres; unscaled)."""
+    lever = np.cross(np.asarray(point)[..., None, :] - joint_pos, np.asarray(normal)[..., None, :])
+    return Q.rotate(Q.conjugate(world), lever)
+
+
 def _size(offsets: np.ndarray) -> np.ndarray:
     return np.linalg.norm(offsets[..., 1:, :], axis=-1).sum(-1)
 
@@ -76,11 +87,8 @@ def pull_inputs(q: np.ndarray, offsets: np.ndarray, features: np.ndarray) -> np.
     dist = feats[..., :_NR]                                                    # (..., T, R)
     normal = feats[..., _NR:4 * _NR].reshape(feats.shape[:-1] + (_NR, 3))      # (..., T, R, 3)
     x = region_points(pos)                                                     # (..., T, R, 3)
-    p = pos[..., _JOINTS, :]                                                   # (..., T, R, 3, 3)
-    lever = np.cross(x[..., None, :] - p, normal[..., None, :])                # (..., T, R, 3, 3)
-    rot = world[..., _JOINTS, :]                                               # (..., T, R, 3, 4)
     size = _size(np.broadcast_to(offs, q.shape[:-1] + (3,)))[..., None, None, None]
-    jac = Q.rotate(Q.conjugate(rot), lever) * (PULL_SCALE / size)
+    jac = distance_jacobian(world[..., _JOINTS, :], pos[..., _JOINTS, :], x, normal) * (PULL_SCALE / size)
     both = np.concatenate((jac, jac * dist[..., None, None]), axis=-1)        # (..., T, R, 3, 6)
     return both.reshape(q.shape[:-2] + (NUM_INPUTS,))
 

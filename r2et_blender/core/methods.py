@@ -83,7 +83,7 @@ BUNDLED_NUMPY_WEIGHTS = "r2et_cpu.npz"
 """The same weights for the torch-free backend (:func:`.model_io.export_numpy`), next to the .pt."""
 BACKENDS = ("auto", "torch", "numpy")
 """R²ET backends: ``auto`` = torch when it is installed and its weights ship, else numpy."""
-R2ET_VARIANTS = ("r2et", "r2et_wo_gw", "r2et_wo_w", "r2et_no_guard")
+R2ET_VARIANTS = ("r2et", "r2et_wo_gw", "r2et_wo_w", "r2et_no_guard", "r2et_no_step")
 
 
 def _bundled(name: str):
@@ -155,6 +155,9 @@ def _register_torch_methods(backend: str = "auto", weights_file=None) -> str | N
     _REGISTRY["r2et_no_guard"] = variant("r2et_no_guard", "R²ET w/o guard",
                                          "full R²ET without the contact guard (the networks' shape correction as is)",
                                          guard=False)
+    _REGISTRY["r2et_no_step"] = variant("r2et_no_step", "R²ET w/o contact step",
+                                        "full R²ET without the contact step (touching hands as the networks put them)",
+                                        contact_step=False)
     return "torch"
 
 

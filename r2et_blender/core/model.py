@@ -808,10 +808,11 @@ class R2ETMethod(InferenceSettings):
 
     def __init__(self, model: R2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
                  source_shape=None, chunk_frames: int = 2048, meta: dict | None = None,
-                 smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True):
+                 smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
+                 contact_step: bool = True):
         self.model = model
         self._set_inference(model.config.strength if strength is None else strength, joint_weights, joint_modes,
-                            source_shape, chunk_frames, smoothing_s, meta or {}, guard)
+                            source_shape, chunk_frames, smoothing_s, meta or {}, guard, contact_step)
 
     @classmethod
     def from_file(cls, path, **kwargs) -> "R2ETMethod":

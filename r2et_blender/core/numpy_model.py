@@ -658,10 +658,12 @@ class NumpyR2ETMethod(InferenceSettings):
 
     def __init__(self, model: NumpyR2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
                  source_shape=None, chunk_frames: int = 1024, meta: dict | None = None,
-                 smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True):
+                 smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
+                 contact_step: bool = True):
         self.model = model
         self._set_inference(model.strength if strength is None else strength, joint_weights, joint_modes,
-                            source_shape, chunk_frames, smoothing_s, model.meta if meta is None else meta, guard)
+                            source_shape, chunk_frames, smoothing_s, model.meta if meta is None else meta, guard,
+                            contact_step)
 
     @classmethod
     def from_file(cls, path, dtype=np.float32, **kwargs) -> "NumpyR2ETMethod":
@@ -704,13 +706,15 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
      {"joint_modes": "fixed", "joint_weights": 1.0}),
     ("r2et_no_guard", "R²ET w/o guard", "full R²ET without the contact guard (the networks' shape correction as is)",
      {"guard": False}),
+    ("r2et_no_step", "R²ET w/o contact step",
+     "full R²ET without the contact step (touching hands as the networks put them)", {"contact_step": False}),
 )
 """(name, label, description, method kwargs) of the registered methods; the same as the torch
 variants of :func:`r2et_blender.core.methods._register_torch_methods`."""
 
 
 def register_numpy_methods(npz_path, dtype=np.float32, **method_kwargs) -> None:
-    """Register ``r2et``, ``r2et_wo_gw``, ``r2et_wo_w`` and ``r2et_no_guard`` on the numpy backend with the weights
+    """Register the :data:`VARIANTS` (``r2et``, ``r2et_wo_gw``, ``r2et_wo_w``, ``r2et_no_guard``, ``r2et_no_step``) on the numpy backend with the weights
     of ``npz_path`` (read on first use, re-read when the file changes). Replaces any torch
     registration of the same names. ``method_kwargs`` go to every :class:`NumpyR2ETMethod`;
     a variant's own settings (w/oGW's strength, w/oW's fixed weights) take precedence."""

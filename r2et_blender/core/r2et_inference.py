@@ -29,15 +29,17 @@ chunk; ``contact`` maps the chunk's q^γ (1,T,22,4) to its contact features (see
 class InferenceSettings:
     """What both R²ET methods hold besides their networks: the blend (strength k, per-joint user
     weights and modes), φ_A for motions without a performer body, the chunk size, the
-    residual smoothing (seconds) and whether the contact guard (:mod:`.contact_guard`) checks
-    the shape correction."""
+    residual smoothing (seconds), whether the contact step (:mod:`.contact_step`) rests touching
+    hands on the body and whether the contact guard (:mod:`.contact_guard`) checks the shape
+    correction."""
 
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
-                       smoothing_s: float, meta: dict, guard: bool = True) -> None:
+                       smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True) -> None:
         from .contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
 
         self.strength = float(strength)
         self.guard = bool(guard)
+        self.contact_step = bool(contact_step)
         self.guard_tolerance = DEFAULT_TOLERANCE_M
         """How much deeper (metres) the shape correction may take an arm than q^γ had it."""
         self.guard_rest = DEFAULT_REST_M
@@ -145,6 +147,12 @@ class ContactInputs:
                                 geo.height)
         return self._source
 
+    def source_distances(self) -> np.ndarray | None:
+        """(T, 2) the performer's hands' signed distances to its body (metres), None without a
+        performer mesh."""
+        self._wait()
+        return self._source_distances()[0]
+
     def chunk(self, start: int) -> Callable[[np.ndarray], np.ndarray]:
         """The features function of the chunk that starts at frame ``start``."""
         def features(q_sem) -> np.ndarray:
@@ -217,6 +225,14 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
     sigma = float(getattr(method, "smoothing_s", 0.0) or 0.0) * float(motion.fps)
     if sigma > 0 and motion.num_frames > 2:
         q_sem, q_shape, w = smooth_residuals(q_in.astype(np.float64), q_sem, q_shape, w, sigma)
+    step_weight = None
+    if getattr(method, "contact_step", False) and character.has_mesh and motion.num_frames:
+        from .contact_step import contact_step
+
+        source_dist = contact.source_distances()
+        if source_dist is not None:
+            q_shape, step_report = contact_step(contact_geometry(character), q_shape, source_dist)
+            step_weight = step_report.weight
     guard_scale = None
     if getattr(method, "guard", False) and character.has_mesh and motion.num_frames:
         from .contact_guard import guard_shape
@@ -242,5 +258,6 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
         info={"root_scale": scale, "q_copy": motion.rotations.copy(), "q_sem": q_sem, "q_shape": q_shape,
               "w": w, "smoothing_s": float(getattr(method, "smoothing_s", 0.0) or 0.0), "strength": method.strength, "joint_weights": method.joint_weights,
               "joint_modes": method.joint_modes, "phi_A": phi_a, "phi_B": phi_b, "guard_scale": guard_scale,
+              "contact_step": step_weight,
               **info},
     )

@@ -291,15 +291,17 @@ def _dataclass_from(cls, value: Any, what: str):
 
 
 STEP_SECONDS: dict[str, dict[int, dict[int, tuple[float, int]]]] = {
-    # stage 2 of cpu with the contact features (computed per batch for targets and sources)
-    "cpu": {2: {1: (0.30, 16), 2: (0.90, 16)}, 1: {1: (0.42, 16), 2: (1.30, 16)}},
+    # cpu with the semantic inputs (stage 1) and the contact features and pull inputs (stage 2,
+    # computed per batch for targets and sources); 2026-12-19 except stage 2 with 2 threads (12-17)
+    "cpu": {2: {1: (0.55, 16), 2: (1.25, 16)}, 1: {1: (0.67, 16), 2: (1.23, 16)}},
     "paper": {2: {1: (1.18, 32), 2: (0.46, 16)}, 1: {1: (1.65, 32), 2: (0.65, 16)}},
 }
 """Measured seconds per training step (and the batch size measured) on the project's 2-core
 machine, full data, 10 training characters: ``{network preset: {torch threads: {stage:
 (seconds, batch)}}}`` (``paper`` with 1 thread: extrapolated). Two threads are fastest on an
-otherwise idle machine; when another process keeps a core busy, two OpenMP threads slow down
-about 4× (1.2 s/step in stage 1 of ``cpu``) while one thread stays near its idle speed, so use
+otherwise idle machine in stage 1; stage 2 runs as fast with one (the 1-thread figures were
+measured with another process on the second core). When another process keeps a core busy, two
+OpenMP threads slow down about 4× while one thread stays near its idle speed, so use
 ``--threads 1`` on a loaded machine. Used for the estimate printed at the start."""
 CPU_STEP_SECONDS = {t: {st: v[0] for st, v in d.items()} for t, d in STEP_SECONDS["cpu"].items()}
 
