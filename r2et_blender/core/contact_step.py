@@ -82,12 +82,6 @@ def contact_weight(source_dist, touch: float = DEFAULT_TOUCH_M,
     return s
 
 
-def _rotvec_to_quat(v: np.ndarray) -> np.ndarray:
-    ang = np.linalg.norm(v, axis=-1)
-    axis = v / np.maximum(ang, 1e-12)[..., None]
-    return np.concatenate([np.cos(0.5 * ang)[..., None], axis * np.sin(0.5 * ang)[..., None]], axis=-1)
-
-
 def contact_step(geo: CF.ContactGeometry | None, q_shape, source_dist, *, touch: float = DEFAULT_TOUCH_M,
                  target: float = 0.0, iterations: int = 2, damping: float = 0.01, max_angle: float = 0.3,
                  smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES) -> tuple[np.ndarray, StepReport]:
@@ -120,8 +114,8 @@ def contact_step(geo: CF.ContactGeometry | None, q_shape, source_dist, *, touch:
             err = np.where(np.isfinite(dist[:, r]), s[:, r] * (dist[:, r] - target), 0.0)
             step = -(err / ((jac ** 2).sum(axis=(1, 2)) + damping))[:, None, None] * jac
             ang = np.linalg.norm(step, axis=-1, keepdims=True)
-            step = step * np.minimum(1.0, max_angle / np.maximum(ang, 1e-12))
-            cur[:, joints] = Q.normalize(Q.multiply(cur[:, joints], _rotvec_to_quat(step)))
+            ang = np.minimum(ang, max_angle)   # the rotation vector's direction, its angle capped
+            cur[:, joints] = Q.normalize(Q.multiply(cur[:, joints], Q.from_axis_angle(step, ang[..., 0])))
     added = np.tile(Q.identity((1, skeleton.NUM_JOINTS)), (t, 1, 1))
     added[rows] = Q.standardize(Q.multiply(Q.inverse(before), cur))
     if smoothing_frames > 0 and t > 2:
@@ -130,9 +124,12 @@ def contact_step(geo: CF.ContactGeometry | None, q_shape, source_dist, *, touch:
     arms = np.asarray([j for limb in HAND_LIMBS for j in skeleton.LIMB_JOINTS[limb]])
     changed = np.flatnonzero((np.abs(added[:, arms, 1:]) > 0).any(axis=(-1, -2)))
     out[np.ix_(changed, arms)] = Q.normalize(Q.multiply(q[np.ix_(changed, arms)], added[np.ix_(changed, arms)]))
-    _, p_in = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((t, 3)))
-    _, p_out = kinematics.forward_kinematics(out, geo.offsets, root_position=np.zeros((t, 3)))
-    moved = np.linalg.norm(p_out[:, list(_WRISTS)] - p_in[:, list(_WRISTS)], axis=-1)
+    moved = np.zeros((t, 2))
+    if len(changed):
+        root = np.zeros((len(changed), 3))
+        p_in = kinematics.forward_kinematics(q[changed], geo.offsets, root_position=root)[1]
+        p_out = kinematics.forward_kinematics(out[changed], geo.offsets, root_position=root)[1]
+        moved[changed] = np.linalg.norm(p_out[:, list(_WRISTS)] - p_in[:, list(_WRISTS)], axis=-1)
     return out, StepReport(weight, moved)
 
 
