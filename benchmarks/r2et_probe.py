@@ -107,7 +107,8 @@ def main(argv=None) -> int:
         return 0
     step = not args.no_step
     extra = {"r2et": R2ETMethod(model, contact_step=step), "r2et_wo_gw": R2ETMethod(model, strength=0.0),
-             "r2et_wo_w": R2ETMethod(model, joint_modes="fixed", joint_weights=1.0, contact_step=step)}
+             "r2et_wo_w": R2ETMethod(model, joint_modes="fixed", joint_weights=1.0, contact_step=step),
+             "r2et_no_checks": R2ETMethod(model, contact_step=step, checks=False)}
     r = runner.evaluate(motions, chars, ["copy", *extra], extra_methods=extra, max_windows=args.windows or 8,
                         pairs_per_window=args.pairs, frame_step=4, progress=False)
     for name, v in r["methods"].items():

@@ -3,6 +3,8 @@ is scaled back on that arm only; corrections that push out or leave the body alo
 are."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from r2et_blender.core import contact_features as CF
@@ -133,7 +135,9 @@ class _Settings(r2et_inference.InferenceSettings):
     name = "fake_r2et"
 
     def __init__(self, guard: bool):
-        self._set_inference(1.0, None, None, None, 8, r2et_inference.DEFAULT_SMOOTHING_S, {}, guard=guard)
+        # the do-no-harm checks off: these networks are stand-ins whose output has no semantic reason
+        self._set_inference(1.0, None, None, None, 8, r2et_inference.DEFAULT_SMOOTHING_S, {}, guard=guard,
+                            checks=False)
 
 
 def test_retarget_guards_what_the_networks_return(broad_character):
@@ -146,9 +150,11 @@ def test_retarget_guards_what_the_networks_return(broad_character):
                     fps=30.0, offsets=target.offsets)
     buried = pose(1, left_fold=2.5)[0].astype(np.float32)
 
-    def forward(q, g_a, g_b, p_a, p_b, contact):
-        n = q.shape[1]
-        return q, np.broadcast_to(buried, (1, n) + buried.shape).copy(), np.ones((1, n, skeleton.NUM_JOINTS))
+    def shape(q_sem, g_b, p_a, p_b, contact):
+        n = q_sem.shape[1]
+        return np.broadcast_to(buried, (1, n) + buried.shape).copy(), np.ones((1, n, skeleton.NUM_JOINTS))
+
+    forward = SimpleNamespace(skeleton=lambda q, g_a, g_b: q, shape=shape)
 
     broad_geo = CF.geometry(target.offsets, target.vertices, target.weights)
     phi = np.zeros((skeleton.NUM_JOINTS, 3))

@@ -3,6 +3,8 @@ body, the target's hand is moved onto the target's body by its arm joints only; 
 without a performer body, nothing changes."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -96,7 +98,7 @@ class _Settings(r2et_inference.InferenceSettings):
         # the guard off: on this synthetic body's thick limbs a hand on the belly takes the
         # forearm's skin a little inside, which the guard then eases back (tests/test_contact_guard.py)
         self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {},
-                            guard=False, contact_step=contact_step)
+                            guard=False, contact_step=contact_step, checks=False)
 
 
 def test_retarget_steps_the_shape_result_where_the_performer_touches(broad_character):
@@ -109,10 +111,11 @@ def test_retarget_steps_the_shape_result_where_the_performer_touches(broad_chara
                     fps=30.0, offsets=target.offsets, source=target)
     hover = pose(1, left_fold=HOVER)[0].astype(np.float32)
 
-    def forward(q, g_a, g_b, p_a, p_b, contact):
-        n = q.shape[1]
-        held = np.broadcast_to(hover, (1, n) + hover.shape).copy()
-        return held, held, np.ones((1, n, skeleton.NUM_JOINTS))
+    def held(q):
+        return np.broadcast_to(hover, q.shape[:2] + hover.shape).copy()
+
+    forward = SimpleNamespace(skeleton=lambda q, g_a, g_b: held(q),
+                              shape=lambda q_sem, g_b, p_a, p_b, contact: (held(q_sem), np.ones(q_sem.shape[:3])))
 
     phi = np.zeros((skeleton.NUM_JOINTS, 3))
     geo = CF.geometry(target.offsets, target.vertices, target.weights)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import kinematics, metrics
+from ..core import harm_metrics, kinematics, metrics
 from ..core import methods as methods_mod
 from ..core.methods import Copy
 from ..core.types import Character, Motion
@@ -76,8 +76,13 @@ class _Acc:
     skate: float = 0.0
     seconds: float = 0.0
     windows: int = 0
+    torso_deg: list = field(default_factory=list)
+    below_floor: float = 0.0
+    below_floor_copy: float = 0.0
+    skate_copy: float = 0.0
 
-    def add(self, *, frames, mesh, sem, mse, lmse, jit, jit_copy, skate, seconds, contact):
+    def add(self, *, frames, mesh, sem, mse, lmse, jit, jit_copy, skate, seconds, contact, torso_deg=None,
+            below_floor=0.0, below_floor_copy=0.0, skate_copy=0.0):
         self.frames += frames
         self.windows += 1
         n = len(next(iter(mesh.inside.values())))
@@ -93,6 +98,11 @@ class _Acc:
         self.jitter_copy += jit_copy * frames
         self.skate += skate * frames
         self.seconds += seconds
+        if torso_deg is not None:
+            self.torso_deg.extend(np.asarray(torso_deg, dtype=np.float64).tolist())
+        self.below_floor += below_floor * frames
+        self.below_floor_copy += below_floor_copy * frames
+        self.skate_copy += skate_copy * frames
 
     def summary(self) -> dict:
         f = max(self.frames, 1)
@@ -111,6 +121,10 @@ class _Acc:
             "jitter": self.jitter / f,
             "jitter_vs_copy": (self.jitter / self.jitter_copy) if self.jitter_copy > 0 else None,
             "foot_skate_cm_per_frame": self.skate / f,
+            "foot_skate_copy_cm_per_frame": self.skate_copy / f,
+            "torso_change_median_deg": float(np.median(self.torso_deg)) if self.torso_deg else None,
+            "below_floor_cm": self.below_floor / f,
+            "below_floor_copy_cm": self.below_floor_copy / f,
             "fps": self.frames / self.seconds if self.seconds > 0 else None,
             "seconds": self.seconds,
             "frames": self.frames,
@@ -167,6 +181,11 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
             pos_ref = kinematics.forward_kinematics(ref.rotations, B.character.offsets, root_position=ref.root_positions)[1]
             h = B.character.height
             jit_copy = metrics.jitter(pos_ref, h)
+            floor = float(B.geo.vertices[:, 1].min())
+            below_copy = float(harm_metrics.below_floor_cm(
+                metrics.pose_mesh(B.geo, ref.rotations[frames], ref.root_positions[frames], B.character.offsets)[0],
+                floor).mean())
+            skate_copy = metrics.foot_skate(pos_ref)
             groups = ["all", _split_key(B, bm), f"pair {a_name} → {b_name}"]
             for name, method in methods.items():
                 t0 = time.perf_counter()
@@ -179,7 +198,9 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
                     frames=res.num_frames, mesh=mesh_b, sem=metrics.semantic_error(pos_a, pos_b),
                     mse=metrics.mse(pos_b, pos_ref, h), lmse=metrics.mse(pos_b, pos_ref, h, local=True),
                     jit=metrics.jitter(pos_b, h), jit_copy=jit_copy, skate=metrics.foot_skate(pos_b),
-                    seconds=dt, contact=contact,
+                    seconds=dt, contact=contact, torso_deg=harm_metrics.torso_change_deg(res.rotations, ref.rotations),
+                    below_floor=float(harm_metrics.below_floor_cm(posed_b[frames], floor).mean()),
+                    below_floor_copy=below_copy, skate_copy=skate_copy,
                 )
                 for g in groups:
                     acc[name].setdefault(g, _Acc()).add(**values)

@@ -88,7 +88,7 @@ def allowed_depth(dist_sem: np.ndarray, tolerance: float = DEFAULT_TOLERANCE_M,
     return np.minimum(np.minimum(dist_sem, 0.0) - float(tolerance), -rest_r)
 
 
-def _with_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -> np.ndarray:
+def with_arm_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """q^γ · nlerp(1, Δ_g, s) per frame and arm: ``residual`` (T, 22, 4), ``scale`` (T, 2)."""
     s = np.ones(q_sem.shape[:2])
     for k, limb in enumerate(ARM_REGIONS):
@@ -126,18 +126,15 @@ def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None
             break
         rows = np.flatnonzero(open_.any(axis=-1))
         trial = np.where(open_[rows], s, 1.0)
-        q_try = _with_scale(q_sem[frames[rows]], residual[rows], trial)
+        q_try = with_arm_scale(q_sem[frames[rows]], residual[rows], trial)
         d = CF.region_distances(geo, q_try)[0]
         ok = ~_failing(d, allowed[frames[rows]]) | (s == 0.0)
         accept = open_[rows] & ok
         kept[rows] = np.where(accept, s, kept[rows])
         open_[rows] &= ~accept
     scale[frames] = kept
-    if spread_frames > 0 and t > 1:
-        pad = np.pad(scale, ((spread_frames, spread_frames), (0, 0)), mode="edge")
-        windows = np.lib.stride_tricks.sliding_window_view(pad, 2 * spread_frames + 1, axis=0)
-        scale = np.clip(temporal.smooth(windows.min(axis=-1), spread_frames / 2.0), 0.0, 1.0)
-        scale = np.where(scale > 1.0 - 1e-9, 1.0, scale)
+    if t > 1:
+        scale = temporal.ease_scales(scale, spread_frames)
     out = q_shape.copy()
     for k, limb in enumerate(ARM_REGIONS):  # only the scaled arms' joints change
         rows = np.flatnonzero(scale[:, k] < 1.0)

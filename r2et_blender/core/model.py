@@ -702,31 +702,12 @@ class R2ET(nn.Module):
         counts["total"] = sum(counts.values())
         return counts
 
-    def forward(self, q_A: torch.Tensor, gamma_A: torch.Tensor, gamma_B: torch.Tensor,
-                phi_A: torch.Tensor, phi_B: torch.Tensor, strength: float = 1.0,
-                contact=None) -> R2ETOutput:
-        """Retarget a batch of poses.
-
-        Args:
-            q_A: (B, T, 22, 4) unit quaternions, the source local rotations (raw, not standardised).
-            gamma_A, gamma_B: (B, 22, 3) rest offsets of source and target (raw, metres).
-            phi_A, phi_B: (B, 22, 3) shape descriptors (zeros for a character without a mesh).
-            strength: global blend strength k of the final ``q`` (1 in training).
-            contact: with ``config.contact_features``, a callable mapping the (detached) q^γ
-                (B, T, 22, 4) to the contact features (B, T, NUM_CONTACT_FEATURES) (tensor or
-                array); None = no body geometry known (:func:`.contact_features.absent`).
-        """
-        if q_A.ndim != 4 or q_A.shape[2:] != (NUM_JOINTS, 4):
-            raise ValueError(f"q_A must be (B, T, 22, 4), got {tuple(q_A.shape)}")
-        b, t, j, _ = q_A.shape
-        for name, x in (("gamma_A", gamma_A), ("gamma_B", gamma_B), ("phi_A", phi_A), ("phi_B", phi_B)):
-            if tuple(x.shape) != (b, j, 3):
-                raise ValueError(f"{name} must be ({b}, 22, 3), got {tuple(x.shape)}")
+    def skeleton_stage(self, q_A: torch.Tensor, gamma_A: torch.Tensor,
+                       gamma_B: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """ΔF_s: (q^γ, Δq_s) of raw q_A (B, T, 22, 4) and raw offsets (B, 22, 3)."""
         norm = self.normalization
         g_a = norm.standardize_offsets(gamma_A)
         g_b = norm.standardize_offsets(gamma_B)
-
-        # ΔF_s
         q_tokens = norm.standardize_q(q_A)
         if self.config.semantic_inputs:
             # in float64, as the numpy backend computes them, so that both feed the same numbers
@@ -738,10 +719,15 @@ class R2ET(nn.Module):
             dq_s = quat_normalize(raw_s * norm.q_std + ident)
         else:
             dq_s = quat_normalize(norm.destandardize_q(raw_s))
-        q_sem = quat_mul(q_A, dq_s)
+        return quat_mul(q_A, dq_s), dq_s
 
-        # ΔF_g and F_w see a detached q^γ: stage 2 never updates ΔF_s.
-        q_sem_d = q_sem.detach()
+    def shape_stage(self, q_sem_d: torch.Tensor, gamma_B: torch.Tensor, phi_A: torch.Tensor,
+                    phi_B: torch.Tensor, contact=None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """ΔF_g and F_w on a (detached) q^γ (B, T, 22, 4): (q^{γ+φ}, w (B, T, 22), Δq_g);
+        ``contact`` as in :meth:`forward`."""
+        norm = self.normalization
+        b, t, j, _ = q_sem_d.shape
+        g_b = norm.standardize_offsets(gamma_B)
         q_in = norm.standardize_q(q_sem_d)
 
         def per_frame(x):  # (B, 22, 3) → (B, T, 22, 3)
@@ -766,8 +752,32 @@ class R2ET(nn.Module):
         dq_g[..., 0] = 1.0
         dq_g = dq_g.index_copy(2, joints, dq_limbs)
         q_shape = q_sem_d.index_copy(2, joints, quat_mul(q_sem_d.index_select(2, joints), dq_limbs))
+        return q_shape, self.gate(gate_in), dq_g
 
-        w = self.gate(gate_in)
+    def forward(self, q_A: torch.Tensor, gamma_A: torch.Tensor, gamma_B: torch.Tensor,
+                phi_A: torch.Tensor, phi_B: torch.Tensor, strength: float = 1.0,
+                contact=None) -> R2ETOutput:
+        """Retarget a batch of poses.
+
+        Args:
+            q_A: (B, T, 22, 4) unit quaternions, the source local rotations (raw, not standardised).
+            gamma_A, gamma_B: (B, 22, 3) rest offsets of source and target (raw, metres).
+            phi_A, phi_B: (B, 22, 3) shape descriptors (zeros for a character without a mesh).
+            strength: global blend strength k of the final ``q`` (1 in training).
+            contact: with ``config.contact_features``, a callable mapping the (detached) q^γ
+                (B, T, 22, 4) to the contact features (B, T, NUM_CONTACT_FEATURES) (tensor or
+                array); None = no body geometry known (:func:`.contact_features.absent`).
+        """
+        if q_A.ndim != 4 or q_A.shape[2:] != (NUM_JOINTS, 4):
+            raise ValueError(f"q_A must be (B, T, 22, 4), got {tuple(q_A.shape)}")
+        b, t, j, _ = q_A.shape
+        for name, x in (("gamma_A", gamma_A), ("gamma_B", gamma_B), ("phi_A", phi_A), ("phi_B", phi_B)):
+            if tuple(x.shape) != (b, j, 3):
+                raise ValueError(f"{name} must be ({b}, 22, 3), got {tuple(x.shape)}")
+        q_sem, dq_s = self.skeleton_stage(q_A, gamma_A, gamma_B)
+        # ΔF_g and F_w see a detached q^γ: stage 2 never updates ΔF_s.
+        q_sem_d = q_sem.detach()
+        q_shape, w, dq_g = self.shape_stage(q_sem_d, gamma_B, phi_A, phi_B, contact)
         p = self.config.gate_ones_prob
         if self.training and p > 0:
             ones_mask = torch.rand(b, t, device=w.device) < p
@@ -809,10 +819,10 @@ class R2ETMethod(InferenceSettings):
     def __init__(self, model: R2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
                  source_shape=None, chunk_frames: int = 2048, meta: dict | None = None,
                  smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
-                 contact_step: bool = True):
+                 contact_step: bool = True, checks: bool = True):
         self.model = model
         self._set_inference(model.config.strength if strength is None else strength, joint_weights, joint_modes,
-                            source_shape, chunk_frames, smoothing_s, meta or {}, guard, contact_step)
+                            source_shape, chunk_frames, smoothing_s, meta or {}, guard, contact_step, checks)
 
     @classmethod
     def from_file(cls, path, **kwargs) -> "R2ETMethod":
@@ -830,16 +840,23 @@ class R2ETMethod(InferenceSettings):
         model = self.model
         dev = self._device()
 
-        def forward(q, g_a, g_b, p_a, p_b, contact):
-            t = [torch.as_tensor(x, device=dev) for x in (q, g_a, g_b, p_a, p_b)]
-            out = model(*t, contact=None if contact is None else (lambda q_sem: contact(q_sem.cpu().numpy())))
-            return tuple(x.cpu().double().numpy() for x in (out.q_sem, out.q_shape, out.w))
+        class Networks:
+            @staticmethod
+            def skeleton(q, g_a, g_b):
+                t = [torch.as_tensor(x, device=dev) for x in (q, g_a, g_b)]
+                return model.skeleton_stage(*t)[0].cpu().double().numpy()
+
+            @staticmethod
+            def shape(q_sem, g_b, p_a, p_b, contact):
+                t = [torch.as_tensor(x, device=dev) for x in (q_sem, g_b, p_a, p_b)]
+                out = model.shape_stage(*t, contact=lambda q: contact(q.cpu().numpy()))
+                return out[0].cpu().double().numpy(), out[1].cpu().double().numpy()
 
         was_training = model.training
         model.eval()
         try:
             with torch.no_grad():
-                return r2et_inference.retarget(self, motion, character, forward,
+                return r2et_inference.retarget(self, motion, character, Networks,
                                                model.normalization.phi_mean.detach().cpu().double().numpy(),
                                                contact_features=bool(model.config.contact_features))
         finally:

@@ -523,6 +523,61 @@ class NumpyR2ET:
 
     # ---------------------------------------------------------------- forward
 
+    def skeleton_stage(self, q_A, gamma_A, gamma_B) -> tuple[np.ndarray, np.ndarray]:
+        """ΔF_s: (q^γ, Δq_s) of q_A (B, T, 22, 4) and offsets (B, 22, 3), in the model's dtype."""
+        dt = self.dtype
+        q_A = np.asarray(q_A, dtype=dt)
+        gamma_A, gamma_B = np.asarray(gamma_A, dtype=dt), np.asarray(gamma_B, dtype=dt)
+        g_a = (gamma_A - self._off_mean) / self._off_std
+        g_b = (gamma_B - self._off_mean) / self._off_std
+        q_tokens = self.standardize_q(q_A)
+        if self.config.get("semantic_inputs"):
+            extra = semantic_inputs.semantic_inputs(q_A, gamma_A[:, None], gamma_B[:, None]).astype(dt)
+            q_tokens = np.concatenate((q_tokens, extra), axis=-1)
+        raw_s = self.skeleton_module(q_tokens, g_a, g_b)
+        origin = self._q_mean if self.config.get("skeleton_residual", "data_mean") == "data_mean" else _IDENTITY
+        dq_s = qnormalize(raw_s * self._q_std + origin.astype(raw_s.dtype))
+        return qmul(q_A, dq_s), dq_s
+
+    def shape_stage(self, q_sem, gamma_B, phi_A, phi_B, contact=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """ΔF_g and F_w on q^γ (B, T, 22, 4): (q^{γ+φ}, w (B, T, 22), Δq_g); ``contact`` as in
+        :meth:`forward`."""
+        dt = self.dtype
+        q_sem = np.asarray(q_sem, dtype=dt)
+        gamma_B = np.asarray(gamma_B, dtype=dt)
+        phi_A, phi_B = np.asarray(phi_A, dtype=dt), np.asarray(phi_B, dtype=dt)
+        b, t, j, _ = q_sem.shape
+        g_b = (gamma_B - self._off_mean) / self._off_std
+        q_in = self.standardize_q(q_sem)
+
+        def per_frame(x):
+            return np.broadcast_to(x[:, None], (b, t, j, 3))
+
+        shape_in = np.concatenate((per_frame(phi_A), per_frame(phi_B), q_in), axis=-1).reshape(b, t, j * 10)
+        gate_in = np.concatenate((per_frame(g_b), per_frame(phi_B), q_in), axis=-1).reshape(b, t, j * 10)
+        if self.config.get("contact_features"):
+            feats = contact_features.absent((b, t)) if contact is None else contact(q_sem)
+            feats = np.asarray(feats, dtype=dt)
+            if feats.shape != (b, t, contact_features.NUM_FEATURES):
+                raise ValueError(f"contact features must be ({b}, {t}, {contact_features.NUM_FEATURES}),"
+                                 f" got {feats.shape}")
+            if self.config.get("contact_pull"):
+                pull = contact_pull.pull_inputs(q_sem, gamma_B, feats)
+                feats = np.concatenate((feats, pull.astype(dt)), axis=-1)
+            shape_in = np.concatenate((shape_in, feats), axis=-1)
+            gate_in = np.concatenate((gate_in, feats), axis=-1)
+
+        # ΔF_g on the limb joints
+        raw_g = np.concatenate([_mlp(shape_in, layers).reshape(b, t, n, 4) for n, layers in self._limbs], axis=-2)
+        dq_limbs = qnormalize(raw_g * self._limb_std + self._limb_mean)
+        dq_g = np.zeros_like(q_sem)
+        dq_g[..., 0] = 1.0
+        dq_g[:, :, self._joints] = dq_limbs
+        q_shape = q_sem.copy()
+        q_shape[:, :, self._joints] = qmul(q_sem[:, :, self._joints], dq_limbs)
+        # F_w
+        return q_shape, sigmoid(_mlp(gate_in, self._gate)), dq_g
+
     def forward(self, q_A, gamma_A, gamma_B, phi_A, phi_B, strength: float | None = None,
                 contact=None) -> dict[str, np.ndarray]:
         """Retarget a batch of poses (eval mode, deterministic).
@@ -552,48 +607,8 @@ class NumpyR2ET:
                 raise ValueError(f"{name} must be ({b}, 22, 3), got {x.shape}")
             ins.append(x)
         gamma_A, gamma_B, phi_A, phi_B = ins
-        g_a = (gamma_A - self._off_mean) / self._off_std
-        g_b = (gamma_B - self._off_mean) / self._off_std
-
-        # ΔF_s
-        q_tokens = self.standardize_q(q_A)
-        if self.config.get("semantic_inputs"):
-            extra = semantic_inputs.semantic_inputs(q_A, gamma_A[:, None], gamma_B[:, None]).astype(dt)
-            q_tokens = np.concatenate((q_tokens, extra), axis=-1)
-        raw_s = self.skeleton_module(q_tokens, g_a, g_b)
-        origin = self._q_mean if self.config.get("skeleton_residual", "data_mean") == "data_mean" else _IDENTITY
-        dq_s = qnormalize(raw_s * self._q_std + origin.astype(raw_s.dtype))
-        q_sem = qmul(q_A, dq_s)
-        q_in = self.standardize_q(q_sem)
-
-        def per_frame(x):
-            return np.broadcast_to(x[:, None], (b, t, j, 3))
-
-        shape_in = np.concatenate((per_frame(phi_A), per_frame(phi_B), q_in), axis=-1).reshape(b, t, j * 10)
-        gate_in = np.concatenate((per_frame(g_b), per_frame(phi_B), q_in), axis=-1).reshape(b, t, j * 10)
-        if self.config.get("contact_features"):
-            feats = contact_features.absent((b, t)) if contact is None else contact(q_sem)
-            feats = np.asarray(feats, dtype=dt)
-            if feats.shape != (b, t, contact_features.NUM_FEATURES):
-                raise ValueError(f"contact features must be ({b}, {t}, {contact_features.NUM_FEATURES}),"
-                                 f" got {feats.shape}")
-            if self.config.get("contact_pull"):
-                pull = contact_pull.pull_inputs(q_sem, gamma_B, feats)
-                feats = np.concatenate((feats, pull.astype(dt)), axis=-1)
-            shape_in = np.concatenate((shape_in, feats), axis=-1)
-            gate_in = np.concatenate((gate_in, feats), axis=-1)
-
-        # ΔF_g on the limb joints
-        raw_g = np.concatenate([_mlp(shape_in, layers).reshape(b, t, n, 4) for n, layers in self._limbs], axis=-2)
-        dq_limbs = qnormalize(raw_g * self._limb_std + self._limb_mean)
-        dq_g = np.zeros_like(q_sem)
-        dq_g[..., 0] = 1.0
-        dq_g[:, :, self._joints] = dq_limbs
-        q_shape = q_sem.copy()
-        q_shape[:, :, self._joints] = qmul(q_sem[:, :, self._joints], dq_limbs)
-
-        # F_w
-        w = sigmoid(_mlp(gate_in, self._gate))
+        q_sem, dq_s = self.skeleton_stage(q_A, gamma_A, gamma_B)
+        q_shape, w, dq_g = self.shape_stage(q_sem, gamma_B, phi_A, phi_B, contact)
         out = {"q_copy": q_A, "q_sem": q_sem, "q_shape": q_shape, "w": w, "dq_s": dq_s, "dq_g": dq_g}
         if strength is not None:
             out["q"] = blend_numpy(q_sem, q_shape, w, strength)
@@ -659,11 +674,11 @@ class NumpyR2ETMethod(InferenceSettings):
     def __init__(self, model: NumpyR2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
                  source_shape=None, chunk_frames: int = 1024, meta: dict | None = None,
                  smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
-                 contact_step: bool = True):
+                 contact_step: bool = True, checks: bool = True):
         self.model = model
         self._set_inference(model.strength if strength is None else strength, joint_weights, joint_modes,
                             source_shape, chunk_frames, smoothing_s, model.meta if meta is None else meta, guard,
-                            contact_step)
+                            contact_step, checks)
 
     @classmethod
     def from_file(cls, path, dtype=np.float32, **kwargs) -> "NumpyR2ETMethod":
@@ -672,11 +687,18 @@ class NumpyR2ETMethod(InferenceSettings):
     def retarget(self, motion: Motion, character: Character) -> RetargetResult:
         from . import r2et_inference
 
-        def forward(q, g_a, g_b, p_a, p_b, contact):
-            out = self.model.forward(q, g_a, g_b, p_a, p_b, contact=contact)
-            return out["q_sem"], out["q_shape"], out["w"]
+        model = self.model
 
-        return r2et_inference.retarget(self, motion, character, forward, self.model.phi_mean, backend="numpy",
+        class Networks:
+            @staticmethod
+            def skeleton(q, g_a, g_b):
+                return model.skeleton_stage(q, g_a, g_b)[0]
+
+            @staticmethod
+            def shape(q_sem, g_b, p_a, p_b, contact):
+                return model.shape_stage(q_sem, g_b, p_a, p_b, contact=contact)[:2]
+
+        return r2et_inference.retarget(self, motion, character, Networks, self.model.phi_mean, backend="numpy",
                                        contact_features=bool(self.model.config.get("contact_features")))
 
 

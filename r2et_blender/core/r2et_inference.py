@@ -6,10 +6,11 @@ in ``info`` for re-blending). torch-free.
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
+from . import canonical, residual_checks
 from . import quaternion as Q
 from . import skeleton, temporal
 from .blend import blend_coefficients, blend_numpy
@@ -20,26 +21,35 @@ NUM_JOINTS = skeleton.NUM_JOINTS
 DEFAULT_SMOOTHING_S = 0.05
 """σ (seconds) of the Gaussian that smooths the networks' residuals and gate over time
 (:func:`smooth_residuals`; 1.5 frames at 30 fps); 0 turns it off."""
-Forward = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
-"""(q (1,T,22,4), γ_A, γ_B, φ_A, φ_B as (1,22,3) float32, contact) → (q_sem, q_shape, w) of that
-chunk; ``contact`` maps the chunk's q^γ (1,T,22,4) to its contact features (see
-:class:`ContactInputs`)."""
+class Networks(Protocol):
+    """The two stages of a backend's networks, on one chunk of frames (float32 inputs, batch 1)."""
+
+    def skeleton(self, q: np.ndarray, g_a: np.ndarray, g_b: np.ndarray) -> np.ndarray:
+        """ΔF_s: q^γ (1, T, 22, 4) of q (1, T, 22, 4) and the offsets γ_A, γ_B (1, 22, 3)."""
+
+    def shape(self, q_sem: np.ndarray, g_b: np.ndarray, p_a: np.ndarray, p_b: np.ndarray,
+              contact: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """ΔF_g and F_w on q^γ: (q^{γ+φ} (1, T, 22, 4), w (1, T, 22)); ``contact`` maps q^γ to the
+        chunk's contact features (see :class:`ContactInputs`)."""
 
 
 class InferenceSettings:
     """What both R²ET methods hold besides their networks: the blend (strength k, per-joint user
     weights and modes), φ_A for motions without a performer body, the chunk size, the
     residual smoothing (seconds), whether the contact step (:mod:`.contact_step`) rests touching
-    hands on the body and whether the contact guard (:mod:`.contact_guard`) checks the shape
-    correction."""
+    hands on the body, whether the contact guard (:mod:`.contact_guard`) checks the shape
+    correction and whether the do-no-harm checks (:mod:`.residual_checks`) run."""
 
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
-                       smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True) -> None:
+                       smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
+                       checks: bool = True) -> None:
         from .contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
 
         self.strength = float(strength)
         self.guard = bool(guard)
         self.contact_step = bool(contact_step)
+        self.checks = bool(checks)
+        """Whether the do-no-harm checks (:mod:`.residual_checks`, the Copy guard) run."""
         self.guard_tolerance = DEFAULT_TOLERANCE_M
         """How much deeper (metres) the shape correction may take an arm than q^γ had it."""
         self.guard_rest = DEFAULT_REST_M
@@ -127,6 +137,11 @@ class ContactInputs:
         self._thread = threading.Thread(target=work, name="r2et-contact-features", daemon=True)
         self._thread.start()
 
+    def geometry(self):
+        """The target's contact geometry (None without a mesh), once the prefetch is done."""
+        self._wait()
+        return contact_geometry(self.character)
+
     def _wait(self) -> None:
         if self._thread is not None:
             self._thread.join()
@@ -172,28 +187,65 @@ class ContactInputs:
         return features
 
 
+def check_skeleton(motion: Motion, character: Character, geo, q_copy: np.ndarray, q_sem: np.ndarray,
+                   planted: np.ndarray | None):
+    """The do-no-harm check of the skeleton-aware module's output, between the two stages of the
+    networks: each joint group's residual kept only where it lowers the semantic loss (legs and
+    root Copy where a foot is planted, :func:`.residual_checks.select_skeleton_residual`), then
+    no arm deeper in the body than Copy had it (:func:`.contact_guard.guard_shape` with Copy as
+    the base). Returns (q^γ, choice, Copy's region distances or None, the arms' guard scale or
+    None)."""
+    from .contact_guard import guard_shape
+
+    q, choice = residual_checks.select_skeleton_residual(q_copy, q_sem, motion.offsets, character.offsets, planted)
+    if geo is None:
+        return q, choice, None, None
+    from . import contact_features
+
+    d_copy = contact_features.region_distances(geo, q_copy)[0]
+    q, report = guard_shape(geo, q_copy, q, dist_sem=d_copy)
+    return q, choice, d_copy, report.scale
+
+
 def smooth_residuals(q_in: np.ndarray, q_sem: np.ndarray, q_shape: np.ndarray, w: np.ndarray,
                      sigma_frames: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Smooth what the networks ADD over time, not the motion: the skeleton residual
     Δ_s = q_in⁻¹ q_sem, the shape residual Δ_g = q_sem⁻¹ q_shape (both composed on the right, as
     the networks apply them) and the gate w, each with a Gaussian of ``sigma_frames``; the
-    source's own frame-to-frame detail in ``q_in`` is kept exactly. Returns (q_sem, q_shape, w)."""
-    d_sem = temporal.smooth_rotations(Q.multiply(Q.inverse(q_in), q_sem), sigma_frames)
-    d_shape = temporal.smooth_rotations(Q.multiply(Q.inverse(q_sem), q_shape), sigma_frames)
-    q_sem_s = Q.normalize(Q.multiply(q_in, d_sem))
-    q_shape_s = Q.normalize(Q.multiply(q_sem_s, d_shape))
+    source's own frame-to-frame detail in ``q_in`` is kept exactly. Returns (q_sem, q_shape, w).
+    (:func:`retarget` smooths Δ_s before the shape stage runs and Δ_g after, the same way.)"""
+    d_shape = Q.multiply(Q.inverse(q_sem), q_shape)
+    q_sem_s = _smooth_residual(q_in, q_sem, sigma_frames)
+    q_shape_s = _smooth_residual(q_sem_s, Q.multiply(q_sem_s, d_shape), sigma_frames)
     w_s = np.clip(temporal.smooth(w, sigma_frames), 0.0, 1.0)
     return q_sem_s, q_shape_s, w_s
 
 
-def retarget(method, motion: Motion, character: Character, forward: Forward, phi_mean: np.ndarray,
+def _smooth_residual(base: np.ndarray, q: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """base · smooth(base⁻¹ q): a residual composed on the right, smoothed over time."""
+    d = temporal.smooth_rotations(Q.multiply(Q.inverse(base), q), sigma_frames)
+    return Q.normalize(Q.multiply(base, d))
+
+
+def retarget(method, motion: Motion, character: Character, networks: Networks, phi_mean: np.ndarray,
              progress: Callable[[int, int], None] | None = None, contact_features: bool = False,
              **info) -> RetargetResult:
-    """Run ``forward`` over the motion in chunks of ``method.chunk_frames`` and assemble the result
-    with ``method``'s blend settings (strength, joint_weights, joint_modes, source_shape, name).
-    ``contact_features``: the networks use them (their geometry is then prepared in parallel)."""
+    """Run the ``networks`` over the motion in chunks of ``method.chunk_frames`` and assemble the
+    result with ``method``'s settings (strength, joint_weights, joint_modes, source_shape, name,
+    smoothing_s, checks, contact_step, guard). ``contact_features``: the networks use them
+    (their geometry is then prepared in parallel).
+
+    Everything the networks and the checks see is in the body-normalised form of
+    :mod:`.canonical` (no world place, no units, no facing yaw); the result's rotations apply to
+    the original character as they are, and its root trajectory is Copy's, from the originals.
+    Order: ΔF_s on all frames → its residual smoothed → the skeleton check → ΔF_g and F_w on the
+    checked q^γ → their residual and gate smoothed → the shape check → the contact step → the
+    contact guard → the blend."""
+    from . import contact_features as CF
     from .methods import scaled_root_trajectory
 
+    original_motion, original_character = motion, character
+    motion, character = canonical.motion(motion), canonical.character(character)
     phi_a, phi_b = shapes(motion, character, method.source_shape, phi_mean)
 
     def single(x):  # float32 inputs, as the networks were trained
@@ -202,62 +254,91 @@ def retarget(method, motion: Motion, character: Character, forward: Forward, phi
     g_a, g_b, p_a, p_b = single(motion.offsets), single(character.offsets), single(phi_a), single(phi_b)
     # The networks were trained on root rotations relative to the facing frame: remove the
     # facing's yaw here and put it back on the outputs (Δq compose on the right).
-    q_in, yaw = facing_relative(motion.rotations, motion.root_positions, motion.offsets)
-    q_in = q_in.astype(np.float32)
-    parts: dict[str, list[np.ndarray]] = {"q_sem": [], "q_shape": [], "w": []}
+    q_copy, yaw = facing_relative(motion.rotations, motion.root_positions, motion.offsets)
+    q_in = q_copy.astype(np.float32)
+    t_all = motion.num_frames
     step = max(1, int(method.chunk_frames))
+    chunks = [slice(s, min(s + step, t_all)) for s in range(0, t_all, step)]
     progress = progress or getattr(method, "progress", None)  # (frames done, frames); may raise to stop
-    contact = ContactInputs(motion, character, q_in.astype(np.float64))
-    if contact_features and motion.num_frames:
+    contact = ContactInputs(motion, character, q_copy)
+    if contact_features and t_all:
         contact.prefetch()
-    for start in range(0, motion.num_frames, step):
-        for key, value in zip(parts, forward(q_in[None, start:start + step], g_a, g_b, p_a, p_b,
-                                             contact.chunk(start))):
+    sigma = float(getattr(method, "smoothing_s", 0.0) or 0.0) * float(motion.fps)
+    smooth = sigma > 0 and t_all > 2
+
+    # ΔF_s, then the skeleton check on the whole clip (so that chunking cannot change it)
+    sem = []
+    for sl in chunks:
+        sem.append(np.asarray(networks.skeleton(q_in[None, sl], g_a, g_b)[0], dtype=np.float64))
+        if progress is not None:
+            progress(sl.stop // 2, t_all)
+    q_sem = Q.normalize(np.concatenate(sem)) if sem else np.zeros((0, NUM_JOINTS, 4))
+    if smooth:
+        q_sem = _smooth_residual(q_copy, q_sem, sigma)
+    checks = bool(getattr(method, "checks", True)) and t_all > 0
+    planted = residual_checks.planted_feet(motion.positions(), motion.fps) if checks else None
+    geo = contact.geometry() if t_all else None
+    dist_copy = choice = copy_guard = None
+    if checks:
+        q_sem, choice, dist_copy, copy_guard = check_skeleton(motion, character, geo, q_copy, q_sem, planted)
+
+    # ΔF_g and F_w on the checked q^γ
+    q_sem32 = q_sem.astype(np.float32)
+    parts: dict[str, list[np.ndarray]] = {"q_shape": [], "w": []}
+    for sl in chunks:
+        for key, value in zip(parts, networks.shape(q_sem32[None, sl], g_b, p_a, p_b, contact.chunk(sl.start))):
             parts[key].append(np.asarray(value[0], dtype=np.float64))
         if progress is not None:
-            progress(min(start + step, motion.num_frames), motion.num_frames)
-    empty = {"q_sem": (0, NUM_JOINTS, 4), "q_shape": (0, NUM_JOINTS, 4), "w": (0, NUM_JOINTS)}
-    res = {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in parts.items()}
-    # The networks run in float32: renormalise in float64 so the output is unit to 1e-12.
-    q_sem = Q.normalize(res["q_sem"])
-    q_shape = Q.normalize(res["q_shape"])
-    w = res["w"]
-    sigma = float(getattr(method, "smoothing_s", 0.0) or 0.0) * float(motion.fps)
-    if sigma > 0 and motion.num_frames > 2:
-        q_sem, q_shape, w = smooth_residuals(q_in.astype(np.float64), q_sem, q_shape, w, sigma)
+            progress((t_all + sl.stop) // 2, t_all)
+    q_shape = Q.normalize(np.concatenate(parts["q_shape"])) if chunks else np.zeros((0, NUM_JOINTS, 4))
+    w = np.concatenate(parts["w"]) if chunks else np.zeros((0, NUM_JOINTS))
+    if smooth:
+        q_shape = _smooth_residual(q_sem, q_shape, sigma)
+        w = np.clip(temporal.smooth(w, sigma), 0.0, 1.0)
+
+    source_dist = contact.source_distances() if t_all else None
+    dist_sem = None
+    if geo is not None:
+        # q^γ's distances as the limb networks saw them (before the smoothing of their own
+        # residual); measured anew for networks without contact features
+        known = [contact.target_distances.get(sl.start) for sl in chunks]
+        dist_sem = np.concatenate(known) if known and all(d is not None for d in known) \
+            else CF.region_distances(geo, q_sem)[0]
+    if checks:
+        far = np.full((t_all, len(CF.REGIONS)), np.inf)
+        reason = residual_checks.shape_reason(far if dist_copy is None else dist_copy,
+                                              far if dist_sem is None else dist_sem, source_dist, planted)
+        q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
+        q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape)
     step_weight = None
-    if getattr(method, "contact_step", False) and character.has_mesh and motion.num_frames:
+    if getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
         from .contact_step import contact_step
 
-        source_dist = contact.source_distances()
-        if source_dist is not None:
-            q_shape, step_report = contact_step(contact_geometry(character), q_shape, source_dist)
-            step_weight = step_report.weight
+        q_shape, step_report = contact_step(geo, q_shape, source_dist)
+        step_weight = step_report.weight
     guard_scale = None
-    if getattr(method, "guard", False) and character.has_mesh and motion.num_frames:
+    if getattr(method, "guard", False) and geo is not None:
         from .contact_guard import guard_shape
 
-        # the reference depth is q^γ as the limb networks saw it: the features' distances (before
-        # the residual smoothing, which moves q^γ by a fraction of the guard's tolerance); measured
-        # anew for networks without contact features
-        known = [contact.target_distances.get(s) for s in range(0, motion.num_frames, step)]
-        dist_sem = None if any(d is None for d in known) else np.concatenate(known)
-        q_shape, report = guard_shape(contact_geometry(character), q_sem, q_shape, dist_sem=dist_sem,
+        # the shape correction takes no arm deeper than q^γ had it nor, with the checks, Copy
+        ref = dist_sem if dist_copy is None else np.maximum(dist_sem, dist_copy)
+        q_shape, report = guard_shape(geo, q_sem, q_shape, dist_sem=ref,
                                       tolerance=method.guard_tolerance, rest=method.guard_rest)
         guard_scale = report.scale
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
-    scale = character.height / motion.height
+    scale = original_character.height / original_motion.height
     return RetargetResult(
         method=method.name,
         rotations=rotations,
-        root_positions=scaled_root_trajectory(motion, character, scale),
-        fps=motion.fps,
-        extra_rotations={k: v.copy() for k, v in motion.extra_rotations.items()},
-        info={"root_scale": scale, "q_copy": motion.rotations.copy(), "q_sem": q_sem, "q_shape": q_shape,
-              "w": w, "smoothing_s": float(getattr(method, "smoothing_s", 0.0) or 0.0), "strength": method.strength, "joint_weights": method.joint_weights,
-              "joint_modes": method.joint_modes, "phi_A": phi_a, "phi_B": phi_b, "guard_scale": guard_scale,
-              "contact_step": step_weight,
-              **info},
+        root_positions=scaled_root_trajectory(original_motion, original_character, scale),
+        fps=original_motion.fps,
+        extra_rotations={k: v.copy() for k, v in original_motion.extra_rotations.items()},
+        info={"root_scale": scale, "q_copy": original_motion.rotations.copy(), "q_sem": q_sem, "q_shape": q_shape,
+              "w": w, "smoothing_s": float(getattr(method, "smoothing_s", 0.0) or 0.0), "strength": method.strength,
+              "joint_weights": method.joint_weights, "joint_modes": method.joint_modes, "phi_A": phi_a,
+              "phi_B": phi_b, "guard_scale": guard_scale, "contact_step": step_weight,
+              "skeleton_scale": None if choice is None else choice.scale, "copy_guard_scale": copy_guard,
+              "planted": planted, **info},
     )

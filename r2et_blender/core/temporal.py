@@ -12,7 +12,7 @@ import numpy as np
 
 from . import quaternion as Q
 
-__all__ = ["gaussian_kernel", "smooth", "smooth_rotations"]
+__all__ = ["gaussian_kernel", "smooth", "smooth_rotations", "ease_scales"]
 
 
 def gaussian_kernel(sigma_frames: float) -> np.ndarray:
@@ -52,3 +52,18 @@ def smooth_rotations(q, sigma_frames: float) -> np.ndarray:
     small frame-to-frame changes this is used on)."""
     q = Q.make_continuous(np.asarray(q, dtype=np.float64), axis=0)
     return Q.normalize(smooth(q, sigma_frames))
+
+
+def ease_scales(scale, spread_frames: int) -> np.ndarray:
+    """Per-frame scales in [0, 1] (T, ...) eased over time, never above what a frame itself
+    chose: the minimum over ±``spread_frames`` frames, then a Gaussian of σ = spread / 2 (capped
+    by each frame's own scale), so a correction scaled back on one frame fades out and in over
+    its neighbours instead of popping. Values within 1e-9 of 1 become exactly 1 (untouched frames
+    stay untouched)."""
+    scale = np.asarray(scale, dtype=np.float64)
+    if spread_frames <= 0 or len(scale) < 2:
+        return scale.copy()
+    pad = np.pad(scale, [(spread_frames, spread_frames)] + [(0, 0)] * (scale.ndim - 1), mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(pad, 2 * spread_frames + 1, axis=0)
+    out = np.minimum(np.clip(smooth(windows.min(axis=-1), spread_frames / 2.0), 0.0, 1.0), scale)
+    return np.where(out > 1.0 - 1e-9, 1.0, out)
