@@ -379,7 +379,7 @@ def test_preferences_model_file_errors(scene, installed_extension, tmp_path):
         odd = tmp_path / "weights.bin"
         odd.write_bytes(b"")
         prefs.model_file = str(odd)
-        assert "Unknown R²ET model file type" in prefs.status
+        assert "is no R²ET weights file" in prefs.status  # the core's one weights check (core.methods)
     finally:
         prefs.model_file = ""
     assert prefs.status == ""

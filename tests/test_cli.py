@@ -183,7 +183,7 @@ def test_missing_required_option_exits_2(capsys):
 @pytest.mark.parametrize("kind, words", [
     ("missing", "no such file"),
     ("unsupported", "unsupported input format"),
-    ("corrupt", "cannot import"),
+    ("corrupt", "not a BVH file (no HIERARCHY at line 1)"),  # checked before Blender's importer
     ("no_armature", "no armature"),
     ("static", "no animated armature"),
 ])
@@ -283,12 +283,14 @@ def test_subprocess_batch(inputs, tmp_path):
     assert proc.returncode == 1, proc.stderr
     assert (out / "short_bye_hero.glb").is_file()
     errors = error_lines(proc.stderr)
-    assert len(errors) == 1 and errors[0].startswith("error: broken.bvh: cannot import"), proc.stderr
+    assert len(errors) == 1 and errors[0].startswith("error: broken.bvh: not a BVH file"), proc.stderr
     assert "Traceback" not in proc.stderr  # Blender's traceback of the failed importer: stdout
     others = [ln for ln in stderr_lines(proc.stderr) if not ln.startswith("error:")]
-    # Besides the error: the progress bar and one summary line per written file.
+    # Besides the error: the progress bar, one line per written file and the batch's summary.
+    assert others[-1] == "1 of 2 written, 1 failed: broken.bvh", proc.stderr
     auto = "r2et" if bundled_weights() else "copy"  # what `auto` picks in a fresh process
-    assert all("clip" in ln or ln.startswith(f"short_bye.bvh: {auto}:") for ln in others), proc.stderr
+    assert all("clip" in ln or ln.startswith(f"short_bye.bvh: {auto}:") for ln in others[:-1]), proc.stderr
+    assert proc.stdout.strip() == "", proc.stdout  # the importers' and exporters' chatter: silenced
 
 
 def test_saved_and_edited_mapping_is_reused(tmp_path, bandai_clip, capsys):

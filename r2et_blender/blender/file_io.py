@@ -4,11 +4,17 @@ Inputs: .bvh, .fbx, .glb/.gltf, .blend (objects appended). Outputs: .blend, .fbx
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+import sys
+import tempfile
 from pathlib import Path
 
 import bpy
 import numpy as np
 
+from ..core import bvh_check, input_checks
 from ..core.errors import FileFormatError
 
 INPUT_SUFFIXES = (".bvh", ".fbx", ".glb", ".gltf", ".blend")
@@ -64,14 +70,72 @@ def _append_blend(path: Path) -> None:
                 bpy.data.collections.remove(coll)
 
 
-def import_file(path: str | Path) -> list:
-    """Import a file into the current scene and return the new objects."""
+def check_input(path: str | Path, notes: list | None = None) -> None:
+    """The checks :func:`import_file` makes before an importer runs (cheap; raises one line):
+    an existing file (not a folder), a supported suffix, the format's signature, and for BVH the
+    whole file (:func:`..core.bvh_check.check_bvh`: structure, frame count, Frame Time, finite
+    values). Remarks that do not stop the import (a BVH Frames header that disagrees with its
+    data) are appended to ``notes``."""
     path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: no such file")
+    input_checks.check_source_path(path, "motion or character")
     suffix = path.suffix.lower()
     if suffix not in INPUT_SUFFIXES:
         raise FileFormatError(f"{path.name}: unsupported input format '{suffix}' (use {', '.join(INPUT_SUFFIXES)})")
+    if suffix == ".bvh":
+        info = bvh_check.check_bvh(path)
+        if notes is not None:
+            notes.extend(f"{path.name}: {n}" for n in info.notes)
+    else:
+        input_checks.check_signature(path)
+
+
+@contextlib.contextmanager
+def quiet_output(enabled: bool = True):
+    """Silence what Blender's importers and exporters print (Python ``print`` and C-level
+    output on file descriptors 1 and 2) while the block runs; ``enabled`` False: their output
+    goes to stdout (never to stderr, which holds the command line's own lines)."""
+    if not enabled:
+        with contextlib.redirect_stderr(sys.stdout):
+            yield
+        return
+    for stream in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with tempfile.TemporaryFile() as sink:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            try:
+                with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                    yield
+            finally:
+                _flush_c_streams()
+                os.dup2(saved[0], 1)
+                os.dup2(saved[1], 2)
+    finally:
+        for fd in saved:
+            os.close(fd)
+
+
+def _flush_c_streams() -> None:
+    """fflush(NULL): C-level output buffered by Blender lands in the sink, not after it."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except Exception:  # noqa: BLE001  (no libc symbol table, e.g. on Windows: nothing buffered to lose)
+        pass
+
+
+def import_file(path: str | Path, notes: list | None = None, *, checked: bool = False) -> list:
+    """Import a file into the current scene and return the new objects (after
+    :func:`check_input`, whose remarks go to ``notes``; ``checked``: the caller has just run
+    it)."""
+    path = Path(path)
+    if not checked:
+        check_input(path, notes)
+    suffix = path.suffix.lower()
     before = set(bpy.data.objects)
     try:
         if suffix == ".bvh":
@@ -137,23 +201,45 @@ def _has_action(ob) -> bool:
     return bool(ob.animation_data and ob.animation_data.action)
 
 
-def pick_armature(objects, *, role: str, path: str | Path = "") -> "bpy.types.Object":
-    """The armature a file is about: for a source the one with an action, for a target the one
-    that deforms meshes; ties go to the one with most bones."""
-    arms = [ob for ob in objects if ob.type == "ARMATURE"]
+PICK_RULE = {"source": "the animated one with most bones", "target": "the one that deforms a mesh, most bones"}
+"""How :func:`pick_armature` chooses among several armatures of a file (said in its note)."""
+
+
+def _deforms(arm, meshes) -> bool:
+    return any((m.type == "ARMATURE" and m.object == arm) for ob in meshes for m in ob.modifiers) or \
+        any(ob.parent == arm and ob.parent_type == "ARMATURE" for ob in meshes)
+
+
+def pick_armature(objects, *, role: str, path: str | Path = "", name: str | None = None,
+                  notes: list | None = None) -> "bpy.types.Object":
+    """The armature a file is about: ``name`` (an object name, ``--source-armature`` /
+    ``--target-armature``) when given, else by :data:`PICK_RULE`: for a source the one with an
+    action, for a target the one that deforms meshes; ties go to the one with most bones (then
+    the first name). With several armatures, which one was taken is appended to ``notes``."""
+    arms = sorted((ob for ob in objects if ob.type == "ARMATURE"), key=lambda ob: ob.name)
     where = f"{Path(path).name}: " if path else ""
     if not arms:
         raise FileFormatError(f"{where}no armature in the file")
+    if name:
+        chosen = next((ob for ob in arms if ob.name == name), None)
+        if chosen is None:
+            raise FileFormatError(f"{where}no armature named '{name}' (armatures: {', '.join(a.name for a in arms)})")
+        if role == "source" and not _has_action(chosen):
+            raise FileFormatError(f"{where}the armature '{name}' has no action")
+        return chosen
+    candidates = arms
     if role == "source":
-        animated = [ob for ob in arms if _has_action(ob)]
-        if not animated:
+        candidates = [ob for ob in arms if _has_action(ob)]
+        if not candidates:
             raise FileFormatError(f"{where}no animated armature in the file")
-        arms = animated
     else:
         meshes = [ob for ob in objects if ob.type == "MESH"]
-        skinned = [a for a in arms if any(m.type == "ARMATURE" and m.object == a for ob in meshes for m in ob.modifiers)]
-        arms = skinned or arms
-    return max(arms, key=lambda ob: len(ob.data.bones))
+        candidates = [a for a in arms if _deforms(a, meshes)] or arms
+    chosen = max(candidates, key=lambda ob: (len(ob.data.bones), [-ord(c) for c in ob.name]))
+    if len(arms) > 1 and notes is not None:
+        notes.append(f"{where}{len(arms)} armatures ({', '.join(a.name for a in arms)}): took '{chosen.name}' as "
+                     f"{role} ({PICK_RULE[role]}; --{role}-armature NAME chooses)")
+    return chosen
 
 
 def _select_only(objects) -> None:

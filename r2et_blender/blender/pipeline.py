@@ -109,6 +109,23 @@ def _readout(motion, character, result, _report=None) -> dict:
         return {"readout_error": f"no readout ({type(exc).__name__}: {exc})".splitlines()[0]}
 
 
+def _no_body_note(method_obj, character, target_obj) -> str:
+    """The report's explicit word when R²ET runs on a target without a body: its shape module,
+    contact step and guard need the target's skinned mesh, so only the skeleton-aware part acts.
+    Names a mesh that has the target's vertex groups but is not bound to it (no Armature
+    modifier, no armature parent)."""
+    if method_obj.name not in methods_mod.R2ET_VARIANTS or character.has_mesh:
+        return ""
+    bones = set(target_obj.data.bones.keys())
+    unbound = [ob.name for ob in bpy.context.scene.objects if ob.type == "MESH"
+               and not any(m.type == "ARMATURE" and m.object is not None for m in ob.modifiers)
+               and any(g.name in bones for g in ob.vertex_groups)]
+    why = (f"the mesh '{unbound[0]}' has its vertex groups but is not bound to it (add an Armature modifier)"
+           if unbound else "it deforms no mesh")
+    return (f"no body: {why}, so R²ET ran on the skeleton of '{target_obj.name}' only "
+            "(no shape correction, contact step or guard)")
+
+
 def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float | None = None,
                    copy_extras: bool = True, action_name: str | None = None,
                    meshes: list | None = None,
@@ -144,6 +161,7 @@ def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float |
         except R2ETError:
             motion.source = None
     character = scene_reader.read_character(target_obj, meshes=meshes, mapping=target_mapping)
+    body_note = _no_body_note(method_obj, character, target_obj)
     yield Progress("bodies")
     t = motion.num_frames
     if threaded:  # the modal operator: inference in a worker thread, the UI stays responsive
@@ -169,7 +187,7 @@ def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float |
         frame_start=motion.frame_start, scene_fps=scene_fps,
     )
     # The balance sliders' cache (R²ET intermediates on the result action); never fails the run.
-    note = "; ".join(n for n in (note, contact_step.summary(result.info.get("contact_step")),
+    note = "; ".join(n for n in (note, body_note, contact_step.summary(result.info.get("contact_step")),
                                  contact_guard.summary(result.info.get("guard_scale")), balance.store_result(
         target_obj, written.action, character.rig, result, frame_start=motion.frame_start, scene_fps=scene_fps)) if n)
     return RetargetReport(

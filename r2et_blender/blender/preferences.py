@@ -3,8 +3,9 @@
 - **Backend** (auto / torch / numpy): where R²ET runs (:func:`..core.methods.set_backend`).
 - **Threads**: PyTorch's intra-op threads (``torch.set_num_threads``), applied only once torch has
   been imported by someone (it is never imported just for this); the numpy backend ignores it.
-- **Model file**: empty = the bundled weights. When set, the method ``r2et`` uses this file instead:
-  a ``.pt`` checkpoint on the torch backend (needs PyTorch), a ``.npz`` export on the numpy backend.
+- **Model file**: empty = the bundled weights. When set, every R²ET variant (``r2et``,
+  ``r2et_wo_w``, ``r2et_no_guard``, ...) uses this file instead: a ``.pt`` checkpoint on the torch
+  backend (needs PyTorch), a ``.npz`` export on the numpy backend.
 
 Update callbacks never raise: a problem is kept in :attr:`R2ETPreferences.status` (shown in the
 preferences, printed to the console), and reported again by ``r2et.retarget`` when it runs.
@@ -41,32 +42,13 @@ def _model_key(path: str) -> tuple:
 
 
 def _register_model_file(path: str, backend: str) -> None:
-    """Make ``r2et`` use the weights of ``path``; raises R2ETError (one line)."""
-    import importlib.util
+    """Make every R²ET variant (``core.methods.VARIANTS``: ``r2et``, ``r2et_wo_w``,
+    ``r2et_no_guard``, ...) use the weights of ``path``, with the core's one weights check;
+    raises R2ETError (one line)."""
+    from ..core import methods
 
-    if not os.path.isfile(path):
-        raise R2ETError(f"R²ET model file '{path}' does not exist; fix it in the add-on preferences")
-    ext = os.path.splitext(path)[1].lower()
-    has_torch = importlib.util.find_spec("torch") is not None
-    if ext == ".pt":
-        if not has_torch:
-            raise R2ETError(f"The model file '{os.path.basename(path)}' is a PyTorch checkpoint, but PyTorch "
-                            "is not installed; choose its .npz export instead")
-        if backend == "numpy":
-            raise R2ETError(f"The numpy backend cannot read the PyTorch checkpoint '{os.path.basename(path)}'; "
-                            "choose its .npz export or the torch backend")
-        from ..core.model import register_r2et
-
-        register_r2et(path)
-    elif ext == ".npz":
-        if backend == "torch":
-            raise R2ETError(f"The torch backend needs a .pt checkpoint, not '{os.path.basename(path)}'; "
-                            "choose the numpy or auto backend")
-        from ..core.numpy_model import register_numpy_methods
-
-        register_numpy_methods(path)
-    else:
-        raise R2ETError(f"Unknown R²ET model file type '{os.path.basename(path)}'; use a .pt or .npz file")
+    methods.check_weights_file(path, backend, where="; fix it in the add-on preferences")
+    methods.set_backend(backend, weights_file=path)
 
 
 def _apply_threads(threads: int) -> None:
@@ -132,7 +114,7 @@ class R2ETPreferences(bpy.types.AddonPreferences):
         description="PyTorch threads for the torch backend (applied once PyTorch is loaded)")
     model_file: bpy.props.StringProperty(
         name="Model File", subtype="FILE_PATH", default="", update=_on_update,
-        description="R²ET weights used by the 'r2et' method instead of the bundled ones: a .pt checkpoint "
+        description="R²ET weights used by every R²ET method instead of the bundled ones: a .pt checkpoint "
                     "(torch backend) or a .npz export (numpy backend); empty = bundled weights")
     status: bpy.props.StringProperty(name="Status", default="", options={"SKIP_SAVE"},
                                      description="Last problem applying these preferences")

@@ -12,12 +12,13 @@ import math
 import bpy
 import numpy as np
 
+from ..core import bvh_check
 from ..core import mapping as mapping_mod
 from ..core import rig as rig_mod
 from ..core.errors import MappingError, MotionError, RigError
 from ..core.types import CANONICAL_FROM_BLENDER, Character, Motion, Rig
 
-MAX_FRAMES = 100_000
+MAX_FRAMES = bvh_check.MAX_FRAMES
 """Longest motion read in one go (frames)."""
 
 
@@ -64,12 +65,45 @@ def _pose_index(obj, bones: list) -> list[int]:
     return [names[b.name] for b in bones]
 
 
+def action_has_keys(action) -> bool:
+    """Whether any F-curve of the action (any layer, strip and slot) has a keyframe."""
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in getattr(strip, "channelbags", ()):
+                if any(len(fc.keyframe_points) for fc in bag.fcurves):
+                    return True
+    return False
+
+
 def action_range(obj) -> tuple[float, float]:
+    """(first, last) scene frame of the object's action; MotionError for no action or an action
+    without keyframes (it would give a 1-frame result of the rest pose)."""
     action = obj.animation_data.action if obj.animation_data else None
     if action is None:
         raise MotionError(f"The source '{obj.name}' has no action to retarget")
+    if not action_has_keys(action):
+        raise MotionError(f"The action '{action.name}' of '{obj.name}' has no keyframes; nothing to retarget")
     start, end = action.frame_range
+    if not (math.isfinite(start) and math.isfinite(end)):
+        raise MotionError(f"The action '{action.name}' of '{obj.name}' has no finite frame range")
     return float(start), float(end)
+
+
+def _check_finite(obj, bones, frames, mats: np.ndarray, worlds: np.ndarray) -> None:
+    """MotionError naming the first bone and frame whose pose (or the object transform) is not
+    finite: a NaN or infinite key, which would otherwise break the maths far downstream."""
+    bad_world = ~np.isfinite(worlds).reshape(len(worlds), -1).all(axis=1)
+    bad = ~np.isfinite(mats).reshape(mats.shape[0], mats.shape[1], -1).all(axis=2)
+    if not (bad.any() or bad_world.any()):
+        return
+    k_bone = int(np.argwhere(bad.any(axis=1))[0][0]) if bad.any() else len(frames)
+    k_world = int(np.argwhere(bad_world)[0][0]) if bad_world.any() else len(frames)
+    if k_world < k_bone:
+        raise MotionError(f"The source '{obj.name}': its object transform is not finite (NaN or inf) "
+                          f"at frame {frames[k_world]:g}")
+    b = int(np.argwhere(bad[k_bone])[0][0])
+    raise MotionError(f"The source '{obj.name}': bone '{bones[b].name}' is not finite (NaN or inf) "
+                      f"at frame {frames[k_bone]:g}; fix or delete that key")
 
 
 def read_rig(obj, *, mapping: mapping_mod.BoneMapping | None = None,
@@ -128,7 +162,11 @@ def _set_frame(scene, frame: float) -> None:
 def sample_frames(start: float, end: float, scene_fps: float, fps: float | None) -> np.ndarray:
     """Scene frames at which a motion from ``start`` to ``end`` is sampled at ``fps``
     (default: the scene's rate). Sampling is by time, so fractional keys (glTF) are honoured."""
-    fps = fps or scene_fps
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
+        raise MotionError(f"The sampling rate must be a positive number of frames per second, got {fps}")
+    if not (math.isfinite(scene_fps) and scene_fps > 0):
+        raise MotionError(f"The scene's frame rate {scene_fps} is not a positive number")
+    fps = scene_fps if fps is None else fps
     step = scene_fps / fps
     count = int(math.floor((end - start) / step + 1e-3)) + 1  # keys are float32
     if count > MAX_FRAMES:
@@ -216,6 +254,7 @@ def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
         scene.frame_set(current[0], subframe=current[1])
     mats = raw.reshape(t, -1, 4, 4).transpose(0, 1, 3, 2)[:, order].astype(np.float64)
     worlds = CANONICAL_FROM_BLENDER @ raw_world.reshape(t, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    _check_finite(obj, bones, frames, mats, worlds)
     if rig is None:
         # A rest pose that is no standing humanoid (BVH straight-line rests): the frame of the
         # action closest to standing defines the T-pose (up to 64 frames evenly spaced are tried).

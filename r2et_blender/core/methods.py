@@ -83,7 +83,50 @@ BUNDLED_NUMPY_WEIGHTS = "r2et_cpu.npz"
 """The same weights for the torch-free backend (:func:`.model_io.export_numpy`), next to the .pt."""
 BACKENDS = ("auto", "torch", "numpy")
 """R²ET backends: ``auto`` = torch when it is installed and its weights ship, else numpy."""
-R2ET_VARIANTS = ("r2et", "r2et_wo_gw", "r2et_wo_w", "r2et_no_guard", "r2et_no_step")
+VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
+    ("r2et", "R²ET", "residual retargeting network: skeleton + shape modules, learned gate", {}),
+    ("r2et_wo_gw", "R²ET w/o shape & gate", "skeleton-aware module only (the paper's w/oGW)",
+     {"strength": 0.0}),
+    ("r2et_wo_w", "R²ET w/o gate", "shape module at full weight, no gate (the paper's w/oW)",
+     {"joint_modes": "fixed", "joint_weights": 1.0}),
+    ("r2et_no_guard", "R²ET w/o guard", "full R²ET without the contact guard (the networks' shape correction as is)",
+     {"guard": False}),
+    ("r2et_no_step", "R²ET w/o contact step",
+     "full R²ET without the contact step (touching hands as the networks put them)", {"contact_step": False}),
+)
+"""The one table of R²ET variants: (name, label, description, method keyword arguments). Every
+way of choosing weights (bundled, ``--weights``, the add-on preferences' Model File) registers
+all of them, on either backend (:func:`set_backend`; the numpy backend's table
+``numpy_model.VARIANTS`` must equal this one, a test checks it)."""
+R2ET_VARIANTS = tuple(v[0] for v in VARIANTS)
+WEIGHT_SUFFIXES = {".pt": "torch", ".npz": "numpy"}
+"""Weights file type → the backend that reads it."""
+
+
+def check_weights_file(path, backend: str = "auto", *, where: str = "") -> None:
+    """The one check of an R²ET weights file before it is registered, for the command line's
+    ``--weights`` and the add-on preferences' Model File: a .pt (torch) or .npz (numpy) file
+    that exists and fits ``backend``. Raises R2ETError (one line; ``where`` is appended, e.g.
+    "; fix it in the add-on preferences")."""
+    import importlib.util
+    from pathlib import Path
+
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if backend not in BACKENDS:
+        raise R2ETError(f"Unknown R²ET backend '{backend}'; use {', '.join(BACKENDS)}")
+    if suffix not in WEIGHT_SUFFIXES:
+        raise R2ETError(f"'{p.name}' is no R²ET weights file (.pt for torch, .npz for numpy){where}")
+    if not p.is_file():
+        raise R2ETError(f"No R²ET weights file '{p}': it does not exist{where}")
+    runs_on = WEIGHT_SUFFIXES[suffix]
+    if backend not in ("auto", runs_on):
+        other = next(s for s, b in WEIGHT_SUFFIXES.items() if b == backend)
+        raise R2ETError(f"'{p.name}' runs on the {runs_on} backend; give the {other} file for the {backend} "
+                        f"backend{where}")
+    if runs_on == "torch" and importlib.util.find_spec("torch") is None:
+        raise R2ETError(f"'{p.name}' needs PyTorch, which is not installed; give its .npz export for the "
+                        f"numpy backend{where}")
 
 
 def _bundled(name: str):
@@ -116,13 +159,11 @@ def _register_torch_methods(backend: str = "auto", weights_file=None) -> str | N
 
         _REGISTRY["optim"] = optim
     chosen = Path(weights_file) if weights_file is not None else None
-    if chosen is not None and not chosen.is_file():
-        raise R2ETError(f"No R²ET weights file '{chosen}'")
-    if chosen is not None and chosen.suffix == ".npz":
+    if chosen is not None:
+        check_weights_file(chosen, backend)
+    if chosen is not None and chosen.suffix.lower() == ".npz":
         weights, npz_choice = None, chosen
     elif chosen is not None:
-        if not has_torch:
-            raise R2ETError(f"'{chosen.name}' needs PyTorch; give the .npz export for the numpy backend")
         weights, npz_choice = chosen, None
     else:
         weights = _bundled(BUNDLED_WEIGHTS) if has_torch and backend != "numpy" else None
@@ -146,18 +187,8 @@ def _register_torch_methods(backend: str = "auto", weights_file=None) -> str | N
             return m
         return factory
 
-    _REGISTRY["r2et"] = variant("r2et", "R²ET", "residual retargeting network: skeleton + shape modules, learned gate")
-    _REGISTRY["r2et_wo_gw"] = variant("r2et_wo_gw", "R²ET w/o shape & gate",
-                                      "skeleton-aware module only (the paper's w/oGW)", strength=0.0)
-    _REGISTRY["r2et_wo_w"] = variant("r2et_wo_w", "R²ET w/o gate",
-                                     "shape module at full weight, no gate (the paper's w/oW)",
-                                     joint_modes="fixed", joint_weights=1.0)
-    _REGISTRY["r2et_no_guard"] = variant("r2et_no_guard", "R²ET w/o guard",
-                                         "full R²ET without the contact guard (the networks' shape correction as is)",
-                                         guard=False)
-    _REGISTRY["r2et_no_step"] = variant("r2et_no_step", "R²ET w/o contact step",
-                                        "full R²ET without the contact step (touching hands as the networks put them)",
-                                        contact_step=False)
+    for name, label, description, kwargs in VARIANTS:
+        _REGISTRY[name] = variant(name, label, description, **kwargs)
     return "torch"
 
 
