@@ -218,10 +218,19 @@ def check_bvh(path, *, read_data: bool = True) -> BvhInfo:
     path = Path(path)
     if path.stat().st_size == 0:
         raise _bad(path, "the file is empty")
+    size = path.stat().st_size
     head, head_size = _read_header(path)
     lines = _Lines(path, head)
-    joints, parents, offsets, channels = _hierarchy(lines, path)
-    header_frames, dt = _motion_header(lines, path)
+    section = "HIERARCHY"
+    try:
+        joints, parents, offsets, channels = _hierarchy(lines, path)
+        section = "MOTION"
+        header_frames, dt = _motion_header(lines, path)
+    except FileFormatError as exc:
+        cut = head_size == size and not head.endswith(("\n", "\r")) and lines.pos >= len(lines.rows)
+        if cut and "truncated" not in str(exc):  # the file ends inside the line that is wrong
+            raise _bad(path, f"truncated in {section} at line {lines.last_line}") from None
+        raise
     if header_frames > MAX_FRAMES:
         raise MotionError(f"{path.name}: the clip has {header_frames} frames (Frames header); at most "
                           f"{MAX_FRAMES} frames can be retargeted at once: cut it into shorter clips")

@@ -9,6 +9,8 @@ scene as it was. ``execute`` (scripts, ``blender -b``, the bpy module) runs the 
 One run is one undo step."""
 from __future__ import annotations
 
+import traceback
+
 import bpy
 
 from ...core.errors import R2ETError
@@ -140,8 +142,10 @@ class R2ET_OT_retarget(SourceTargetProps, bpy.types.Operator):
         try:
             source, target, kwargs = _arguments(self, context)
             report = pipeline.retarget_objects(source, target, **kwargs)
-        except R2ETError as exc:
-            self.report({"ERROR"}, str(exc))
+        except Exception as exc:  # noqa: BLE001  (one line for the user; nothing was written)
+            if not isinstance(exc, R2ETError):
+                traceback.print_exc()  # the console keeps the details of an unforeseen failure
+            self.report({"ERROR"}, progress_mod.one_line(exc))
             return {"CANCELLED"}
         _finished(self, context, report)
         return {"FINISHED"}
