@@ -261,11 +261,13 @@ def test_deepmimic_shoulder_is_the_upper_arm():
     assert {"LeftShoulder", "RightShoulder"} <= set(m.missing())
 
 
-def test_deepmimic_humanoid3d_as_is_cannot_map():
-    """The raw 15-joint skeleton has one spine joint and no head: two required joints are missing."""
-    with pytest.raises(MappingError) as e:
-        detect_mapping(bones("deepmimic_humanoid3d"))
-    assert str(e.value).startswith("Cannot map rig: missing Spine, Head (bones seen: root, chest, neck,")
+def test_deepmimic_humanoid3d_as_is_maps():
+    """The raw 15-joint skeleton has one spine joint and no head bone (issue #17): the one spine
+    bone is Spine (it carries the spine's rotation; Spine1 and Spine2 stay identity) and the top
+    of the torso chain, its 'neck', is the head."""
+    m = detect_mapping(bones("deepmimic_humanoid3d"))
+    assert m.bone("Hips") == "root" and m.bone("Spine") == "chest" and m.bone("Head") == "neck"
+    assert {"Spine1", "Spine2", "Neck", "LeftShoulder", "RightShoulder"} <= set(m.missing())
 
 
 @pytest.mark.parametrize("name", ["mixamo_mixamorig", "unreal_ue4", "unreal_ue5", "vroid", "vroid_no_upperchest",

@@ -7,6 +7,7 @@ rigs) are applied to the data read, never to the user's objects. The scene is le
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import bpy
@@ -112,7 +113,9 @@ def read_rig(obj, *, mapping: mapping_mod.BoneMapping | None = None,
     """Read an armature's rest data and find its canonical T-pose.
 
     If the rest pose is not a standing humanoid, the pose at ``reference_frame`` (sources: the
-    first frame of their action) or else the current pose is the reference.
+    first frame of their action) or else the current pose is the reference; when that is no
+    standing humanoid either (a BVH target whose first frame bends or lies), the frame of the
+    armature's own action closest to standing (up to 64 evenly spaced frames) is.
     """
     _check_armature(obj, role)
     bones = ordered_bones(obj)
@@ -132,11 +135,38 @@ def read_rig(obj, *, mapping: mapping_mod.BoneMapping | None = None,
     finally:
         if reference_frame is not None:
             scene.frame_set(current[0], subframe=current[1])
-    return rig_mod.make_rig(
-        obj.name, [b.name for b in bones], parents, rest, w, mapping.joints,
-        rest_tails=tails, reference_pose=ref_pose, reference_world=ref_world,
-        reference_label=label, preset=mapping.preset, connected=[b.use_connect for b in bones],
-    )
+    make = functools.partial(rig_mod.make_rig, obj.name, [b.name for b in bones], parents, rest, w, mapping.joints,
+                             rest_tails=tails, preset=mapping.preset, connected=[b.use_connect for b in bones])
+    try:
+        return make(reference_pose=ref_pose, reference_world=ref_world, reference_label=label)
+    except RigError:
+        action = obj.animation_data.action if obj.animation_data else None
+        if reference_frame is not None or action is None or not action_has_keys(action):
+            raise
+    frames, mats, worlds = _sample_poses(obj, bones, *action.frame_range)
+    rig = make(reference_pose=mats, reference_world=worlds, reference_label=f"frames of '{action.name}'")
+    tail = rig.reference.rsplit(" ", 1)[-1]
+    k = int(tail) if tail.isdigit() and len(frames) > 1 else 0
+    rig.reference = f"frame {frames[k]:g} of '{action.name}'"
+    return rig
+
+
+def _sample_poses(obj, bones, start: float, end: float, count: int = 64):
+    """(frames, (K, B, 4, 4) pose matrices, (K, 4, 4) canonical worlds) at up to ``count``
+    evenly spaced frames from ``start`` to ``end``; the current frame is restored."""
+    scene = bpy.context.scene
+    current = (scene.frame_current, scene.frame_subframe)
+    frames = np.unique(np.linspace(start, end, count).round())
+    order = _pose_index(obj, bones)
+    mats, worlds = [], []
+    try:
+        for f in frames:
+            _set_frame(scene, float(f))
+            mats.append(_pose_matrices(obj, order))
+            worlds.append(world_from_armature(obj))
+    finally:
+        scene.frame_set(current[0], subframe=current[1])
+    return frames, np.array(mats), np.array(worlds)
 
 
 def _rest_data(obj, bones, mapping, overrides, role):
@@ -275,10 +305,11 @@ def _read_rig_with_reference(obj, bones, mapping, mats, worlds, frames) -> Rig:
     mapping, parents, rest, tails = _rest_data(obj, bones, mapping, None, "source")
     rig = rig_mod.make_rig(obj.name, [b.name for b in bones], parents, rest, worlds[0], mapping.joints,
                            rest_tails=tails, reference_pose=mats, reference_world=worlds,
-                           reference_label="sampled frame", preset=mapping.preset,
+                           reference_label="sampled frames", preset=mapping.preset,
                            connected=[b.use_connect for b in bones])
-    if rig.reference.startswith("sampled frame "):
-        rig.reference = f"frame {frames[int(rig.reference.rsplit(' ', 1)[1])]:g}"
+    if rig.reference.startswith("sampled frames"):
+        tail = rig.reference.rsplit(" ", 1)[-1]
+        rig.reference = f"frame {frames[int(tail) if tail.isdigit() else 0]:g}"
     return rig
 
 

@@ -515,6 +515,19 @@ def _generic_leg(rig: _Rig, side: str) -> dict[str, str]:
     return result
 
 
+def _chain_above(rig: _Rig, bone: str) -> list[str]:
+    """The torso chain above ``bone`` (where the arms hang from), lowest first: while exactly one
+    child has no side and a spine or neck role, follow it (Rigify's ``DEF-spine.004``,
+    ``DEF-spine.005`` when the head bone is the chain's last)."""
+    chain = []
+    while True:
+        kids = [c for c in rig.children[bone] if _classify(c)[0] is None and _classify(c)[1] in ("spine", "neck")]
+        if len(kids) != 1:
+            return chain
+        bone = kids[0]
+        chain.append(bone)
+
+
 def _generic_mapping(bones: Bones) -> dict[str, str]:
     """Joint -> bone from name tokens and the hierarchy (may be incomplete)."""
     rig = _as_rig(bones)
@@ -531,12 +544,16 @@ def _generic_mapping(bones: Bones) -> dict[str, str]:
             for p in ("Left", "Right")]
     # The torso path: root ... head (or, without a head, root ... the bone both arms hang from).
     heads = [b for b in rig.order if _classify(b) == (None, "head")]
+    head_from_chain: list[str] = []
     if heads:
         head = min(heads, key=lambda b: (rig.depth[b], rig.rank[b]))
         joints["Head"] = head
         path = list(reversed(rig.ancestors(head)))
     elif all(a in joints for a in arms):
         path = [b for b in reversed(rig.ancestors(joints[arms[0]])) if above_all(b, arms)]
+        head_from_chain = _chain_above(rig, path[-1]) if path else []
+        if head_from_chain:  # no head-named bone: the top of the torso chain above the arms is the head
+            joints["Head"] = head_from_chain[-1]
     else:
         return joints
     hips = [b for b in path if _classify(b) == (None, "hips") and above_all(b, legs)]
@@ -552,12 +569,16 @@ def _generic_mapping(bones: Bones) -> dict[str, str]:
         joints["Spine"], joints["Spine2"] = spine[0], spine[-1]
         if len(spine) >= 3:
             joints["Spine1"] = spine[len(spine) // 2]
-    elif spine:
-        joints["Spine2"] = spine[0]
-    below = path[path.index(joints["Spine2"]) + 1:] if "Spine2" in joints else path[start:]
+    elif spine:  # one spine bone between the hips and the neck: it carries the spine's rotation
+        joints["Spine"] = spine[0]
+    top = next((joints[j] for j in ("Spine2", "Spine") if j in joints), None)
+    below = path[path.index(top) + 1:] if top is not None else path[start:]
     necks = [b for b in below if _classify(b) == (None, "neck")]
     if necks:
         joints["Neck"] = necks[0]
+    elif head_from_chain:  # a DEF-spine chain whose last bone is the head: the one below it is the neck
+        if len(head_from_chain) >= 2:
+            joints["Neck"] = head_from_chain[-2]
     return {j: joints[j] for j in JOINTS if j in joints}
 
 

@@ -151,6 +151,7 @@ def make_rig(
     align = _alignment_from(rest_heads, tails_w, bone_names, parents, joint_bones)
     label = "rest"
     bone_delta = None  # world rotation from rest to the reference pose, per bone
+    rest_align = align
     if not align.is_standing_reference():
         if reference_pose is None:
             raise RigError(
@@ -170,9 +171,11 @@ def make_rig(
                 best = (cand, ref_rot, k)
         align, ref_rot, k = best
         if not align.is_standing_reference():
+            what = f"the {reference_label}" if len(poses) == 1 else f"the best of {len(poses)} {reference_label}"
             raise RigError(
-                f"'{name}': neither the rest pose nor the {reference_label} is a standing humanoid"
-                " (spine up, legs down); cannot find its T-pose"
+                f"'{name}': neither the rest pose ({rest_align.standing_problem()}) nor {what} "
+                f"({align.standing_problem()}) is a standing humanoid, so its T-pose is unknown: give a "
+                "T- or A-pose rest, or a motion with a frame that stands (spine up, thighs down)"
             )
         bone_delta = Q.multiply(ref_rot, Q.inverse(rest_rot))
         label = reference_label if len(poses) == 1 else f"{reference_label} {k}"

@@ -28,9 +28,11 @@ NUM_JOINTS = len(JOINTS)
 JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(JOINTS)}
 
 OPTIONAL_JOINTS: frozenset[str] = frozenset(
-    {"Spine1", "Neck", "LeftShoulder", "RightShoulder", "LeftToeBase", "RightToeBase"}
+    {"Spine1", "Spine2", "Neck", "LeftShoulder", "RightShoulder", "LeftToeBase", "RightToeBase"}
 )
-"""Joints a rig may lack; they are synthesised (identity local rotation)."""
+"""Joints a rig may lack; they are synthesised (identity local rotation). Spine2 is optional for
+rigs whose spine is one bone between the hips and the neck (physics humanoids, some game rigs):
+that bone is Spine and carries the whole spine's rotation."""
 
 REQUIRED_JOINTS: tuple[str, ...] = tuple(j for j in JOINTS if j not in OPTIONAL_JOINTS)
 

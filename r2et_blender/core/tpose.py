@@ -50,6 +50,12 @@ _FOOT_JOINTS = {J["LeftFoot"], J["RightFoot"], J["LeftToeBase"], J["RightToeBase
 _STANDING_CHECK = [J[n] for n in ("Spine", "Spine1", "Spine2", "Neck",
                                   "LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg")]
 MAX_STANDING_SWING_DEG = 60.0
+"""Largest swing of the hips (from upright), the spine and the thighs in a standing reference."""
+_KNEES = [J["LeftLeg"], J["RightLeg"]]
+MAX_KNEE_BEND_DEG = 120.0
+"""Largest knee bend (shin against thigh) in a standing reference: a frame of a walk or a run
+bends the knee up to about 75°, which still defines the T-pose (it is straightened); a squat
+(about 140°) does not."""
 
 
 @dataclass
@@ -73,8 +79,21 @@ class TPoseAlignment:
         return float(np.max(self.swing_degrees[[0, *_STANDING_CHECK]]))
 
     def is_standing_reference(self) -> bool:
-        """True when the reference looks like a standing humanoid (spine up, legs down)."""
-        return self.standing_score() <= MAX_STANDING_SWING_DEG
+        """True when the reference looks like a standing humanoid (spine up, thighs down, knees
+        bent less than :data:`MAX_KNEE_BEND_DEG`)."""
+        return not self.standing_problem()
+
+    def standing_problem(self) -> str:
+        """Why the reference is no standing humanoid ("" when it is): the joint furthest beyond
+        its limit and its angle, e.g. "LeftLeg bent 150° (at most 120°)"."""
+        worst, excess = "", 0.0
+        for j in [0, *_STANDING_CHECK]:
+            limit = MAX_KNEE_BEND_DEG if j in _KNEES else MAX_STANDING_SWING_DEG
+            over = self.swing_degrees[j] - limit
+            if over > excess:
+                what = "tilted" if j == 0 else "bent" if j in _KNEES else "swung"
+                worst, excess = f"{S.JOINTS[j]} {what} {self.swing_degrees[j]:.0f}° (at most {limit:.0f}°)", over
+        return worst
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -85,14 +104,18 @@ def _unit(v: np.ndarray) -> np.ndarray:
 def synthesize_missing(positions: np.ndarray, present: np.ndarray) -> np.ndarray:
     """Fill positions of optional joints the rig lacks (reference §1: identity rotations).
 
-    Spine1 sits halfway between Spine and Spine2, Neck halfway between Spine2 and Head, a
-    shoulder halfway between Spine2 and its arm, a toe ahead of its foot.
+    Spine2 (a one-bone spine) two thirds of the way from Spine to the neck (or the head), Spine1
+    halfway between Spine and Spine2, Neck halfway between Spine2 and Head, a shoulder halfway
+    between Spine2 and its arm, a toe ahead of its foot.
     """
     p = np.array(positions, dtype=np.float64)
     present = np.asarray(present, dtype=bool)
     missing_required = [S.JOINTS[i] for i in range(S.NUM_JOINTS) if not present[i] and S.JOINTS[i] not in S.OPTIONAL_JOINTS]
     if missing_required:
         raise ValueError(f"required joints missing: {', '.join(missing_required)}")
+    if not present[J["Spine2"]]:
+        top = p[J["Neck"]] if present[J["Neck"]] else p[J["Head"]]
+        p[J["Spine2"]] = p[J["Spine"]] + (2.0 / 3.0) * (top - p[J["Spine"]])
     if not present[J["Spine1"]]:
         p[J["Spine1"]] = 0.5 * (p[J["Spine"]] + p[J["Spine2"]])
     if not present[J["Neck"]]:
