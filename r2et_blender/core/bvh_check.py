@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -245,6 +246,27 @@ def check_bvh(path, *, read_data: bool = True) -> BvhInfo:
     return info
 
 
+def _numbers(path: Path, rows: list[tuple[int, str]], info: BvhInfo) -> np.ndarray:
+    """(frames, channels) values of the frame lines: numpy's C parser first, Python's float()
+    (what the importer uses) where it stops, so that the first bad word is named."""
+    n = len(info.channels)
+    if n == 0:
+        return np.zeros((len(rows), 0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            fast = np.fromstring(" ".join(ln for _, ln in rows), dtype=np.float64, sep=" ")
+        except (DeprecationWarning, ValueError):
+            fast = None
+    if fast is not None and fast.size == len(rows) * n:
+        return fast.reshape(len(rows), n)
+    values = np.empty((len(rows), n))
+    for k, (line, ln) in enumerate(rows):
+        for c, w in enumerate(ln.split()):
+            values[k, c] = _float(path, w, line, f"{info.channels[c][0]} {info.channels[c][1]} value")
+    return values
+
+
 def _motion_data(path: Path, text: str, line0: int, info: BvhInfo) -> None:
     """Frame lines after the header (``text`` starts with the end of the Frame Time line
     ``line0``): counted, parsed, checked for finite values."""
@@ -261,14 +283,7 @@ def _motion_data(path: Path, text: str, line0: int, info: BvhInfo) -> None:
             raise _bad(path, f"line {line} has {counts[k]} values; the HIERARCHY has {n} channels")
     if not rows:
         raise MotionError(f"{path.name}: no frames of motion (the MOTION section is empty)")
-    words = " ".join(ln for _, ln in rows).split()
-    try:
-        values = np.array(words, dtype=np.float64).reshape(len(rows), n)
-    except ValueError:
-        for k, (line, ln) in enumerate(rows):
-            for c, w in enumerate(ln.split()):
-                _float(path, w, line, f"{info.channels[c][0]} {info.channels[c][1]} value")
-        raise
+    values = _numbers(path, rows, info)
     finite = np.isfinite(values)
     if not finite.all():
         k, c = map(int, np.argwhere(~finite)[0])
