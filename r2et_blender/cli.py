@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from .cli_balance import BalanceSpec, apply_balance, parse_balance  # noqa: F401  (BalanceSpec re-exported)
+
 FORMATS = ("blend", "fbx", "glb", "bvh")
 BACKENDS = ("auto", "torch", "numpy")
 """R²ET backends (``core.methods.BACKENDS``; repeated here so that ``--help`` imports nothing heavy)."""
@@ -131,9 +133,6 @@ class _Progress:
             self.bar.close()
 
 
-from .cli_balance import BalanceSpec, apply_balance, parse_balance  # noqa: E402  (re-exported)
-
-
 def _set_backend(backend: str | None, weights: Path | None, method: str) -> None:
     """``--backend`` / ``--weights``: re-register every R²ET variant after the core's one weights
     check (R2ETError / ValueError, one line)."""
@@ -167,7 +166,6 @@ def _options(args: argparse.Namespace):
     never the output of another source). Returns (fps, balance spec, R²ET method or None,
     source mapping, target mapping, sources, target, outputs)."""
     from .blender import file_io
-    from .cli_balance import BalanceSpec  # noqa: F401  (the type of spec)
     from .core import input_checks
     from .core.mapping import BoneMapping
     from .core.methods import R2ET_VARIANTS, get_method, resolve_method
