@@ -32,7 +32,9 @@ part's bounding box plus one voxel; the outside grid's box is the bounding box p
 ``truncation`` plus one voxel, so every point within ``truncation`` of the part is in it. The two
 boxes differ, so the repulsive field gets the finer voxels.
 
-This module is numpy-only (no torch, no bpy); the hulls need scipy, imported where used.
+This module is numpy-only (no torch, no bpy, no scipy: Blender ships none of them). The hulls are the
+project's own quickhull (:mod:`.convex_hull`); :func:`outside_distance` uses scipy's k-d tree as an
+optional accelerator when it is installed (training tools) and a numpy search otherwise.
 """
 from __future__ import annotations
 
@@ -41,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import skeleton
+from .convex_hull import HullError, convex_hull
 
 __all__ = [
     "BODY_PARTS",
@@ -146,35 +149,26 @@ class PartMesh:
 
 def part_mesh(points, joint: int = -1) -> PartMesh | None:
     """Convex hull of ``points`` (n, 3) as a :class:`PartMesh`; None for fewer than 4 points or a
-    flat (zero-volume) point set.
+    flat (zero-volume, at most 1e-12 m³) point set.
 
-    scipy's Qhull is used rather than trimesh: it is what trimesh wraps anyway, and it returns
-    each triangle's plane equation (unit outward normal and offset) directly, which is exactly
-    what the inside distance needs; triangulated output ("Qt", scipy's default) gives triangles
-    even where Qhull finds coplanar facets.
+    The hull is the project's own numpy quickhull (:func:`.convex_hull.convex_hull`: Blender
+    ships no scipy), which gives the same vertices and planes as scipy's Qhull; each triangle's
+    plane (unit outward normal and offset) is exactly what the inside distance needs.
     """
-    from scipy.spatial import ConvexHull, QhullError
-
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(pts) < 4:
         return None
     try:
-        hull = ConvexHull(pts)
-    except QhullError:
+        hull = convex_hull(pts)
+    except HullError:
         return None  # flat or otherwise degenerate
     if not hull.volume > 1e-12:
         return None
     used = hull.vertices
     remap = np.full(len(pts), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
-    verts = pts[used]
-    faces = remap[hull.simplices]
-    normals = np.ascontiguousarray(hull.equations[:, :3])
-    offsets = np.ascontiguousarray(hull.equations[:, 3])
-    tri = verts[faces]
-    flip = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), normals) < 0
-    faces[flip] = faces[flip][:, ::-1]
-    return PartMesh(int(joint), verts, faces, normals, offsets)
+    return PartMesh(int(joint), pts[used], remap[hull.faces], np.ascontiguousarray(hull.normals),
+                    np.ascontiguousarray(hull.offsets))
 
 
 def part_meshes(vertices, weights, parts: tuple[str, ...] = BODY_PARTS) -> list[PartMesh]:
@@ -373,6 +367,30 @@ def _support(u: np.ndarray, start: np.ndarray, verts: np.ndarray, graph) -> np.n
     return val
 
 
+def _nearest_numpy(centres: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
+    """(m, k) indices of the ``k`` nearest ``centres`` (C, 3) to each point ``x`` (m, 3), in no
+    particular order: squared distances by one matrix product per chunk, then a partial sort."""
+    c2 = np.einsum("ij,ij->i", centres, centres)
+    out = np.empty((len(x), k), dtype=np.int64)
+    step = max(1, _CHUNK_ELEMENTS // max(1, len(centres)))
+    for s in range(0, len(x), step):
+        xs = x[s:s + step]
+        d2 = c2[None, :] - 2.0 * (xs @ centres.T)  # + |x|² is the same for every centre
+        out[s:s + step] = np.argpartition(d2, k - 1, axis=1)[:, :k]
+    return out
+
+
+def _nearest_finder(centres: np.ndarray):
+    """``nearest(x, k) -> (m, k)`` candidate indices: scipy's k-d tree when installed (faster on
+    large grids), else :func:`_nearest_numpy`."""
+    try:
+        from scipy.spatial import cKDTree
+    except ImportError:
+        return lambda x, k: _nearest_numpy(centres, x, k)
+    tree = cKDTree(centres)
+    return lambda x, k: tree.query(x, k=k)[1].reshape(len(x), k)
+
+
 def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: float | None = None,
                      tol: float = 1e-9) -> np.ndarray:
     """Fast exact distance from ``points`` (N, 3) to the convex ``part`` (0 inside), with results
@@ -384,10 +402,10 @@ def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: fl
     gives the lower bound L = u·x − max_v u·v ≤ distance ≤ U, and L = U exactly when c is the
     nearest point of the hull (u is then in c's normal cone). Points not certified
     (L < U − tol) are retried with 4× more candidates, ending in brute force over all triangles,
-    so the result is always exact (to ``tol``). No loop over points.
+    so the result is always exact (to ``tol``). No loop over points. The candidates come from
+    scipy's ``cKDTree`` when scipy is installed, else from :func:`_nearest_numpy`; the result is
+    the same either way (certified), only the time differs.
     """
-    from scipy.spatial import cKDTree
-
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     n = len(pts)
     out = np.zeros(n)
@@ -407,7 +425,7 @@ def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: fl
         max_radius = 0.1 * float(np.max(hi - lo))
     tri, tri_face = _subdivide(part.triangles(), max_radius)
     tris = _Triangles(tri)
-    tree = cKDTree(tris.centres)
+    nearest = _nearest_finder(tris.centres)
     graph = _vertex_neighbours(part.faces, len(part.vertices))
     k = 8
     while len(todo):
@@ -415,7 +433,7 @@ def outside_distance(points, part: PartMesh, cap: float = np.inf, max_radius: fl
         if k >= len(tris):
             out[todo] = np.minimum(_brute_force_surface_distance(x, tris), cap)
             break
-        _, idx = tree.query(x, k=k)
+        idx = nearest(x, k)
         c, d2 = tris.closest(np.repeat(x, k, axis=0), idx.reshape(-1))
         d2 = d2.reshape(-1, k)
         rows = np.arange(len(x))
