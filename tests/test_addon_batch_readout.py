@@ -125,11 +125,12 @@ def test_clip_readout_matches_metrics(scene, installed_extension):
     res.method = "pushed"
     res.root_positions = res.root_positions + np.array([0.0, -0.02, 0.0])
 
-    ro = readout.clip_readout(motion, ch, res, frame_step=1)
+    ro = readout.clip_readout(motion, ch, res, frame_step=1, max_frames=motion.num_frames)
     frames = np.arange(motion.num_frames)
-    geo = metrics.BodyGeometry.of(ch.vertices, ch.faces, ch.weights, ch.offsets)
+    # the readout's measures: the benchmark's, with the numpy-only inside test and distance
+    geo = metrics.BodyGeometry.of(ch.vertices, ch.faces, ch.weights, ch.offsets, inside="ray")
     src = motion.source
-    sgeo = metrics.BodyGeometry.of(src.vertices, src.faces, src.weights, src.offsets)
+    sgeo = metrics.BodyGeometry.of(src.vertices, src.faces, src.weights, src.offsets, inside="ray")
     posed_a, _ = metrics.pose_mesh(sgeo, motion.rotations, motion.root_positions, src.offsets)
     touching = {k: v <= metrics.CONTACT_CM for k, v in metrics.mesh_measures(sgeo, posed_a, frames).hand_distance.items()}
     for name, r in (("copy", copy), ("result", res)):
@@ -145,7 +146,7 @@ def test_clip_readout_matches_metrics(scene, installed_extension):
     assert ro["copy"]["penetration_pct"] > 0.0, "the arms pushed into the torso must penetrate"
     # Without the performer's body: the Copy-near-body definition.
     motion.source = None
-    ro2 = readout.clip_readout(motion, ch, copy, frame_step=1)
+    ro2 = readout.clip_readout(motion, ch, copy, frame_step=1, max_frames=motion.num_frames)
     assert ro2["contact_definition"] == "copy_near_body"
     assert ro2["copy"]["penetration_pct"] == pytest.approx(ro["copy"]["penetration_pct"])
     assert ro2["result"] == ro2["copy"]
@@ -165,7 +166,7 @@ def test_sample_frames_and_speed(scene, installed_extension):
     res = methods.Copy().retarget(motion, ch)
     t0 = time.perf_counter()
     ro = readout.clip_readout(motion, ch, res)
-    assert ro["frames"] <= 60 and ro["clip_frames"] == 1000  # default cap: about a second of work
+    assert ro["frames"] == readout.READOUT_FRAMES and ro["clip_frames"] == 1000  # the default cap
     assert time.perf_counter() - t0 < 20.0
 
 

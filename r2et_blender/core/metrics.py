@@ -1,9 +1,13 @@
 """Quality measures of a retargeted motion, on posed meshes and joints (the benchmark's and the
 add-on's readout). Canonical frame, metres in, centimetres out where stated.
 
-Inside/outside is decided on the posed mesh surface with the generalized winding number of the
-torso+head triangles (libigl's fast winding number when available, else an exact vectorised
-solid-angle sum, which is also the brute-force reference of the tests).
+Inside/outside is decided on the posed mesh surface. The benchmark (``inside="winding"``, the
+default) uses the generalized winding number of the torso+head triangles (libigl's fast winding
+number when available, else an exact vectorised solid-angle sum, which is also the brute-force
+reference of the tests) and libigl's (else trimesh's) point-mesh distance. The add-on's readout
+(``inside="ray"``) uses :mod:`.surface_queries` instead: the same surface closed at its cuts, a
+signed ray crossing count and a pruned exact distance, in numpy only (milliseconds per frame; it
+agrees with the winding number except within the cuts' caps).
 """
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kinematics
+from . import kinematics, surface_queries
 from . import skeleton as S
 
 J = S.JOINT_INDEX
@@ -62,18 +66,7 @@ def skin(vertices: np.ndarray, weights: np.ndarray, tpose_positions: np.ndarray,
 
 def winding_number_exact(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, chunk: int = 2048) -> np.ndarray:
     """Generalized winding number by summing triangle solid angles (Van Oosterom–Strackee)."""
-    tri = np.asarray(vertices, np.float64)[np.asarray(faces)]            # (F,3,3)
-    out = np.empty(len(points))
-    for s in range(0, len(points), chunk):
-        p = np.asarray(points[s:s + chunk], np.float64)[:, None, None, :]
-        d = tri[None] - p                                                # (P,F,3,3)
-        a, b, c = d[:, :, 0], d[:, :, 1], d[:, :, 2]
-        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
-        num = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
-        den = la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc + np.einsum("pfi,pfi->pf", b, c) * la \
-            + np.einsum("pfi,pfi->pf", c, a) * lb
-        out[s:s + chunk] = (2 * np.arctan2(num, den)).sum(axis=1) / (4 * np.pi)
-    return out
+    return surface_queries.winding_number(np.asarray(vertices, np.float64)[np.asarray(faces)], points, chunk)
 
 
 def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -86,11 +79,16 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
 
 
 def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Unsigned distance of points to a triangle mesh (metres)."""
+    """Unsigned distance of points to a triangle mesh (metres); needs libigl or trimesh."""
     try:
         import igl
     except ImportError:
-        import trimesh
+        try:
+            import trimesh
+        except ImportError:
+            from .optional import missing_extra
+
+            raise missing_extra("libigl or trimesh", "test", "the benchmark's point-mesh distance") from None
 
         return trimesh.proximity.closest_point(trimesh.Trimesh(vertices, faces, process=False), points)[1]
     d2 = igl.point_mesh_squared_distance(np.ascontiguousarray(points, np.float64),
@@ -111,14 +109,55 @@ class BodyGeometry:
     hands: dict[str, np.ndarray]
     rest_inside: dict[str, np.ndarray]
     """Per limb: vertices already inside the body in the T-pose (seams), excluded from counts."""
+    inside_method: str = "winding"
+    """``"winding"`` (the benchmark's) or ``"ray"`` (the readout's, :mod:`.surface_queries`)."""
+    closed: surface_queries.ClosedSurface | None = None
+    """The body surface closed at its cuts (``"ray"`` only)."""
 
     @classmethod
-    def of(cls, vertices, faces, weights, offsets) -> "BodyGeometry":
+    def of(cls, vertices, faces, weights, offsets, inside: str = "winding") -> "BodyGeometry":
+        if inside not in ("winding", "ray"):
+            raise ValueError(f"inside must be 'winding' or 'ray', got {inside!r}")
         tpose = kinematics.rest_positions(offsets)
         bf = body_faces(faces, weights)
         limbs = vertex_groups(weights, LIMBS)
-        rest = {k: winding_number(vertices, bf, np.asarray(vertices)[idx]) > 0.5 for k, idx in limbs.items()}
-        return cls(np.asarray(vertices), np.asarray(weights), tpose, bf, limbs, vertex_groups(weights, HANDS), rest)
+        v = np.asarray(vertices)
+        closed = surface_queries.closed_surface(v, bf) if inside == "ray" else None
+        geo = cls(v, np.asarray(weights), tpose, bf, limbs, vertex_groups(weights, HANDS), {}, inside, closed)
+        geo.rest_inside.update(
+            {k: geo.inside_mask(v, v[idx]) for k, idx in limbs.items()})
+        return geo
+
+    def inside_mask(self, posed: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """(P,) bool: ``points`` inside the body surface of the posed vertices ``posed`` (V, 3)."""
+        if self.inside_method == "ray":
+            return self.closed.inside(posed, points)
+        return winding_number(posed, self.body_faces, points) > 0.5
+
+    def hand_distance(self, posed: np.ndarray, points: np.ndarray, hand: str | None = None,
+                      surface: surface_queries.TriangleGroups | None = None,
+                      upto: float | None = None) -> float:
+        """Smallest distance (metres) from ``points`` (hand ``hand``'s posed vertices, when
+        named) to the body surface of the posed vertices ``posed``; ``surface``: that surface's
+        :meth:`triangle_groups`, when already built for this frame; ``upto`` (``"ray"`` only):
+        decided against it only (:meth:`.surface_queries.TriangleGroups.min_distance`)."""
+        if self.inside_method == "ray":
+            surface = surface if surface is not None else self.triangle_groups(posed)
+            order = None
+            if hand is not None:
+                cache = self.__dict__.setdefault("_hand_groups", {})
+                if hand not in cache:
+                    cache[hand] = surface_queries.spatial_groups(self.vertices[self.hands[hand]])
+                order = cache[hand]
+            return surface.min_distance(points, order, upto=upto)
+        return float(surface_distance(posed, self.body_faces, points).min())
+
+    def triangle_groups(self, posed: np.ndarray) -> surface_queries.TriangleGroups:
+        """The posed body triangles grouped for distance queries (the grouping is the T-pose's)."""
+        if "_face_groups" not in self.__dict__:
+            self.__dict__["_face_groups"] = surface_queries.spatial_groups(
+                self.vertices[self.body_faces].mean(axis=1), 32)
+        return surface_queries.TriangleGroups(posed[self.body_faces], self.__dict__["_face_groups"])
 
 
 def pose_mesh(geo: BodyGeometry, rotations: np.ndarray, root_positions: np.ndarray, offsets: np.ndarray,
@@ -152,7 +191,8 @@ def mesh_measures(geo: BodyGeometry, posed: np.ndarray, frames: np.ndarray | Non
     hand_slots = {k: np.array([slot.get(int(v), -1) for v in idx], dtype=np.int64) for k, idx in geo.hands.items()}
     for i, f in enumerate(frames):
         v = posed[f]
-        wn = winding_number(v, geo.body_faces, v[all_limb]) > 0.5
+        wn = geo.inside_mask(v, v[all_limb])
+        surface = None
         start = 0
         for k, idx in geo.limbs.items():
             part = wn[start:start + len(idx)]
@@ -166,7 +206,9 @@ def mesh_measures(geo: BodyGeometry, posed: np.ndarray, frames: np.ndarray | Non
             if wn[slots[known]].any():
                 hand[k][i] = 0.0
             else:
-                hand[k][i] = 100.0 * surface_distance(v, geo.body_faces, v[idx]).min()
+                if surface is None and geo.inside_method == "ray":
+                    surface = geo.triangle_groups(v)
+                hand[k][i] = 100.0 * geo.hand_distance(v, v[idx], k, surface)
     return MeshMeasures(inside, counted, hand)
 
 

@@ -1,11 +1,19 @@
 """The add-on's quality readout after a run: penetration % and hand contact distance of Copy vs
 the result on the target's posed mesh (bpy-free).
 
-The measures are the benchmark's own (:mod:`.metrics`: :class:`~.metrics.BodyGeometry`,
-:func:`~.metrics.pose_mesh`, :func:`~.metrics.mesh_measures`, :data:`~.metrics.CONTACT_CM`), on
-an even sub-sample of the clip's frames so that a long clip reads out in about a second.
+The measures are the benchmark's (:mod:`.metrics`: :class:`~.metrics.BodyGeometry`,
+:func:`~.metrics.pose_mesh`, :func:`~.metrics.mesh_measures`, :data:`~.metrics.CONTACT_CM`) with
+the numpy-only inside test and distance of :mod:`.surface_queries` (``inside="ray"``: no libigl,
+which Blender does not ship, and milliseconds per frame), on an even sub-sample of the clip's
+frames: every ``frame_step``-th, at most :data:`READOUT_FRAMES` (16) of them. The source's frames
+are only classified (its hands touching its body or not), which is all the contact definition
+needs. The target's (and the source's) body geometry is kept between runs, keyed by the mesh's
+content (:func:`body_geometry`).
 """
 from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
 
 import numpy as np
 
@@ -25,7 +33,34 @@ DEFINITIONS = {
 }
 
 
-def sample_frames(num_frames: int, frame_step: int = 4, max_frames: int = 60) -> np.ndarray:
+READOUT_FRAMES = 16
+"""Frames measured per clip at most (evenly spread)."""
+_GEOMETRY_CACHE: "OrderedDict[str, metrics.BodyGeometry]" = OrderedDict()
+_GEOMETRY_CACHE_SIZE = 8
+
+
+def body_geometry(character: Character) -> metrics.BodyGeometry:
+    """The readout's :class:`~.metrics.BodyGeometry` (``inside="ray"``) of ``character``, cached
+    by the content of its mesh, weights and skeleton (a changed mesh is a new entry)."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (character.vertices, character.faces, character.weights, character.offsets):
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    key = h.hexdigest()
+    geo = _GEOMETRY_CACHE.get(key)
+    if geo is None:
+        geo = metrics.BodyGeometry.of(character.vertices, character.faces, character.weights,
+                                      character.offsets, inside="ray")
+        _GEOMETRY_CACHE[key] = geo
+        while len(_GEOMETRY_CACHE) > _GEOMETRY_CACHE_SIZE:
+            _GEOMETRY_CACHE.popitem(last=False)
+    else:
+        _GEOMETRY_CACHE.move_to_end(key)
+    return geo
+
+
+def sample_frames(num_frames: int, frame_step: int = 4, max_frames: int = READOUT_FRAMES) -> np.ndarray:
     """Every ``frame_step``-th frame, thinned evenly to at most ``max_frames``."""
     frames = np.arange(0, num_frames, max(int(frame_step), 1))
     if len(frames) > max_frames:
@@ -36,6 +71,31 @@ def sample_frames(num_frames: int, frame_step: int = 4, max_frames: int = 60) ->
 def _measure(geo, rotations, root_positions, offsets, frames, hands_at=None) -> metrics.MeshMeasures:
     posed, _ = metrics.pose_mesh(geo, rotations[frames], root_positions[frames], offsets)
     return metrics.mesh_measures(geo, posed, hands_at=hands_at)
+
+
+def source_touching(geo: metrics.BodyGeometry, rotations, root_positions, offsets, frames) -> dict[str, np.ndarray]:
+    """Per hand, a bool per frame of ``frames``: the hand touches its own body (a hand vertex
+    inside it, or within :data:`~.metrics.CONTACT_CM` of its surface) — what
+    ``mesh_measures(...).hand_distance <= CONTACT_CM`` says, decided without the exact distance."""
+    posed, _ = metrics.pose_mesh(geo, rotations[frames], root_positions[frames], offsets)
+    out = {k: np.zeros(len(frames), dtype=bool) for k in geo.hands}
+    limit = metrics.CONTACT_CM / 100.0
+    names = [k for k, idx in geo.hands.items() if len(idx)]
+    if not names:
+        return out
+    both = np.concatenate([geo.hands[k] for k in names])
+    ends = np.cumsum([len(geo.hands[k]) for k in names])
+    for i, v in enumerate(posed):
+        surface = None
+        inside = np.split(geo.inside_mask(v, v[both]), ends[:-1])
+        for k, ins in zip(names, inside):
+            idx = geo.hands[k]
+            if ins.any():
+                out[k][i] = True
+                continue
+            surface = surface if surface is not None else geo.triangle_groups(v)
+            out[k][i] = 100.0 * geo.hand_distance(v, v[idx], k, surface, upto=limit) <= metrics.CONTACT_CM
+    return out
 
 
 def _penetration_pct(m: metrics.MeshMeasures) -> float:
@@ -53,7 +113,7 @@ def _contact(m: metrics.MeshMeasures, touching: dict[str, np.ndarray]) -> tuple[
 
 
 def clip_readout(motion: Motion, character: Character, result: RetargetResult, frame_step: int = 4,
-                 max_frames: int = 60, geo: metrics.BodyGeometry | None = None) -> dict | None:
+                 max_frames: int = READOUT_FRAMES, geo: metrics.BodyGeometry | None = None) -> dict | None:
     """Penetration % and contact (cm) of Copy and of ``result`` on ``character``'s mesh.
 
     Returns None when the character has no skinned mesh. ``contact_definition`` says which
@@ -65,14 +125,12 @@ def clip_readout(motion: Motion, character: Character, result: RetargetResult, f
     t = min(motion.num_frames, result.num_frames)
     frames = sample_frames(t, frame_step, max_frames)
     if geo is None:
-        geo = metrics.BodyGeometry.of(character.vertices, character.faces, character.weights, character.offsets)
+        geo = body_geometry(character)
     copy = Copy().retarget(motion, character)
     src = motion.source
     if src is not None and src.has_mesh:
         definition = SOURCE_CONTACT
-        src_geo = metrics.BodyGeometry.of(src.vertices, src.faces, src.weights, src.offsets)
-        m_src = _measure(src_geo, motion.rotations, motion.root_positions, src.offsets, frames)
-        touching = {k: v <= metrics.CONTACT_CM for k, v in m_src.hand_distance.items()}
+        touching = source_touching(body_geometry(src), motion.rotations, motion.root_positions, src.offsets, frames)
         m_copy = _measure(geo, copy.rotations, copy.root_positions, character.offsets, frames, hands_at=touching)
     else:
         definition = COPY_NEAR_BODY
