@@ -151,7 +151,7 @@ def test_readout_geometry_is_cached_by_mesh_content():
     from r2et_blender.core.types import Character
     from r2et_blender.training import synthetic
 
-    c = synthetic.synthetic_character("cache", resolution=6)
+    c = synthetic.synthetic_character("cache", resolution=8)
     ch = Character("cache", c.offsets, np.ones(len(c.offsets), bool), c.vertices, c.faces, c.weights)
     geo = readout.body_geometry(ch)
     assert geo.inside_method == "ray" and readout.body_geometry(ch) is geo
