@@ -3,7 +3,10 @@
 #
 # Creates .venv (Python 3.11) in the repository if missing, installs the pinned dependencies and
 # the package (editable, with the test extras) when pyproject.toml or this script changed, then
-# runs pytest in a hermetic environment and exits with pytest's exit code.
+# runs pytest in a hermetic environment. Run without arguments (the full suite, as .ci/run does) it
+# then runs scripts/stock_test.sh too: the built extension zip in a second environment with only the
+# bpy wheel (a stock Blender). R2ET_STOCK=1 runs that check after a targeted run as well,
+# R2ET_STOCK=0 never. Exit code: pytest's when it failed, else the stock check's.
 set -euo pipefail
 
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
@@ -23,5 +26,17 @@ rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then
     log "error: pytest collected no tests (exit code 5)"
+fi
+stock="${R2ET_STOCK:-}"
+if [ -z "$stock" ]; then
+    stock=$([ "$#" -eq 0 ] && echo 1 || echo 0)
+fi
+if [ "$stock" = "1" ]; then
+    set +e
+    bash "$ROOT/scripts/stock_test.sh" </dev/null
+    src=$?
+    set -e
+    [ "$src" -eq 0 ] || log "error: the stock Blender check failed (exit code $src)"
+    [ "$rc" -ne 0 ] || rc=$src
 fi
 exit "$rc"
