@@ -9,7 +9,7 @@ The extension is staged into a temporary folder laid out as Blender expects (the
 
     STAGE/
         blender_manifest.toml      <- the repository's top-level manifest
-        __init__.py, core/, ...    <- the contents of r2et_blender/
+        __init__.py, core/, ...    <- the contents of r2et_blender/, less :data:`TOOL_PATHS`
         models/                    <- the repository's top-level models/ (when not empty)
 
 and then ``blender_ext.py validate`` and ``blender_ext.py build`` from the ``bpy`` wheel
@@ -39,6 +39,20 @@ REPO_ROOT = PACKAGE_DIR.parent
 _IGNORE = shutil.ignore_patterns(
     "__pycache__", "*.pyc", "*.pyo", ".*", "*.egg-info", "*.zip", "*.blend[1-9]"
 )
+
+TOOL_PATHS: tuple[str, ...] = (
+    "training",                   # training the networks (needs torch)
+    "dataset",                    # building the training/validation cache
+    "bench",                      # the benchmark
+    "assets",                     # the character builder and its cards (needs anny)
+    "demo.py",                    # the repository's demo (bundled characters live in the repository)
+    "blender/figures.py",         # figure renderers of the demo and the README
+    "blender/contact_sheet.py",
+    "build_extension.py",         # this builder
+    "__main__.py",                # ``python -m r2et_blender`` (the add-on has the ``r2et`` command)
+)
+"""Paths inside r2et_blender/ that are tools of the repository, not of the add-on: left out of
+the zip (the package installed with pip keeps them)."""
 
 _TOOL_RELPATH = Path("scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py")
 _TAGS_RELPATH = Path("scripts", "modules", "_bpy_internal", "extensions", "tags.py")
@@ -159,6 +173,12 @@ def stage_extension(stage_dir: Path, *, manifest: Path | None = None, models: Pa
         raise ExtensionBuildError(f"staging folder is not empty: {stage_dir}")
 
     shutil.copytree(PACKAGE_DIR, stage_dir, ignore=_IGNORE, dirs_exist_ok=True)
+    for rel in TOOL_PATHS:
+        path = stage_dir / rel
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
     shutil.copy2(manifest, stage_dir / MANIFEST_NAME)
 
     if models.is_dir() and any(

@@ -462,8 +462,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv and argv[0] in SUBPROGRAMS:
         import importlib
 
-        module = importlib.import_module(f".{SUBPROGRAMS[argv[0]][0]}", __package__)
-        return module.main(argv[1:])
+        name = f"{__package__}.{SUBPROGRAMS[argv[0]][0]}"
+        try:
+            return importlib.import_module(name).main(argv[1:])
+        except ModuleNotFoundError as exc:  # one line, never a traceback
+            if exc.name and name.startswith(exc.name):  # the extension zip leaves the tools out
+                print(f"error: 'r2et {argv[0]}' is a tool of the repository, not part of the add-on; "
+                      "run it from a checkout (pip install -e \".[test]\")", file=sys.stderr)
+            else:
+                from .core.optional import install_hint
+
+                print(f"error: 'r2et {argv[0]}' needs {exc.name}, which is not installed; "
+                      f"install it with: {install_hint(exc.name or '')}", file=sys.stderr)
+            return 2
+        except ImportError as exc:
+            from .core.optional import MissingExtra
+
+            if not isinstance(exc, MissingExtra):
+                raise
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     args = build_parser().parse_args(argv)
     if args.command == "methods":
         from .core.methods import available_methods, get_method

@@ -87,9 +87,58 @@ def test_zip_root_layout(built_extension_zip):
     assert not any(n.startswith("r2et_blender/") for n in names), sorted(names)
     assert not any("__pycache__" in n or n.endswith(".pyc") for n in names), sorted(names)
     assert not any(n.startswith("tests/") for n in names), sorted(names)
-    # Every Python and JSON file of the package is shipped.
-    missing = [n for n in _source_files("**/*.py") + _source_files("**/*.json") if n not in names]
+    # Every Python and JSON file of the add-on is shipped (the repository's tools are not).
+    missing = [n for n in _source_files("**/*.py") + _source_files("**/*.json")
+               if n not in names and not _is_tool(n)]
     assert not missing, f"package files missing from the zip: {missing}"
+
+
+def _is_tool(name: str) -> bool:
+    return any(name == t or name.startswith(t + "/") for t in bx.TOOL_PATHS)
+
+
+ZIP_BUDGET_BYTES = 5 * 1024 * 1024
+"""The zip holds the add-on's code (~0.4 MB) and the bundled weights (models/, ~4 MB)."""
+
+
+def test_zip_is_the_add_on(built_extension_zip):
+    """Exactly the add-on: the package's code less the repository's tools (training, dataset
+    building, the benchmark, the character builder, the demo and its figure renderers, the zip
+    builder), the manifest and the bundled models; within the size budget."""
+    names = _zip_names(built_extension_zip)
+    files = {n for n in names if not n.endswith("/")}
+    code = {n for n in _source_files("**/*") if not _is_tool(n)}
+    models = {p.relative_to(REPO_ROOT).as_posix() for p in (REPO_ROOT / "models").rglob("*")
+              if p.is_file() and not p.name.startswith(".")}
+    assert files == code | models | {"blender_manifest.toml"}, sorted(files ^ (code | models | {"blender_manifest.toml"}))
+    for tool in ("training/trainer.py", "dataset/build.py", "bench/runner.py", "assets/build_characters.py",
+                 "demo.py", "blender/figures.py", "blender/contact_sheet.py", "build_extension.py"):
+        assert (PACKAGE_DIR / tool).is_file(), f"{tool} moved: update build_extension.TOOL_PATHS"
+        assert tool not in files
+    assert built_extension_zip.stat().st_size <= ZIP_BUDGET_BYTES, built_extension_zip.stat().st_size
+    code_bytes = sum(zipfile.ZipFile(built_extension_zip).getinfo(n).file_size for n in code)
+    assert code_bytes < 1024 * 1024, code_bytes  # uncompressed code well under a megabyte
+
+
+def test_add_on_modules_never_import_the_tools():
+    """No module that ships in the zip imports a tool package at import time or in a function
+    (the one exception, ``optim``, is registered only where the training package exists)."""
+    import re
+
+    pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|bench|assets|demo|figures|contact_sheet)\b",
+                         re.MULTILINE)
+    offenders = []
+    for rel in _source_files("**/*.py"):
+        if _is_tool(rel):
+            continue
+        for m in pattern.finditer((PACKAGE_DIR / rel).read_text(encoding="utf-8")):
+            line = m.group(0).strip()
+            if rel == "core/methods.py" and "training.optim" in line:
+                continue
+            if rel == "cli.py":  # the subprograms, imported by name with a one-line error
+                continue
+            offenders.append(f"{rel}: {line}")
+    assert not offenders, offenders
 
 
 def test_zip_contains_presets(built_extension_zip):

@@ -108,8 +108,8 @@ def _register_torch_methods(backend: str = "auto", weights_file=None) -> str | N
         raise R2ETError("The torch backend needs PyTorch, which is not installed; choose numpy or auto")
     for name in (*R2ET_VARIANTS, "optim"):
         _REGISTRY.pop(name, None)
-    if has_torch:
-        def optim():
+    if has_torch and importlib.util.find_spec(f"{__package__.rpartition('.')[0]}.training") is not None:
+        def optim():  # (the extension zip has no training package)
             from ..training.optim import OptimRetarget
 
             return OptimRetarget()

@@ -12,7 +12,19 @@ import importlib
 
 from .errors import R2ETError
 
-__all__ = ["MissingExtra", "missing_extra", "require"]
+__all__ = ["EXTRAS", "MissingExtra", "install_hint", "missing_extra", "require"]
+
+EXTRAS = {"torch": "torch", "scipy": "test", "trimesh": "test", "igl": "test", "matplotlib": "plot",
+          "anny": "assets", "pytest": "test", "hypothesis": "test"}
+"""The pip extra of pyproject.toml that installs each optional module (tqdm is a plain dependency)."""
+
+
+def install_hint(module: str) -> str:
+    """How to install the top-level ``module``: ``pip install "r2et-blender[EXTRA]"`` (or the
+    module itself when no extra holds it)."""
+    top = module.split(".")[0]
+    extra = EXTRAS.get(top)
+    return f'pip install "r2et-blender[{extra}]"' if extra else f"pip install {top}"
 
 
 class MissingExtra(R2ETError, ImportError):
@@ -22,7 +34,7 @@ class MissingExtra(R2ETError, ImportError):
 def missing_extra(module: str, extra: str, purpose: str) -> MissingExtra:
     """The error for ``module`` missing, needed by ``purpose``, installed by the pip ``extra``."""
     return MissingExtra(f"{purpose} needs {module}, which is not installed; "
-                        f"install it with: pip install \"r2et-blender[{extra}]\"")
+                        f"install it with: pip install \"r2et-blender[{extra}]\"")  # one line
 
 
 def require(module: str, extra: str, purpose: str):
