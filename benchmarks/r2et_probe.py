@@ -114,7 +114,10 @@ def main(argv=None) -> int:
     for name, v in r["methods"].items():
         a = v["all"]
         print(f"{name:11s} pen {a['penetration_pct']:.2f} % contact {a['contact_cm']:.2f} cm kept {a['contact_kept_pct']:.0f} % "
-              f"sem {a['semantic_x1000']:.3f} mse {a['mse']:.3f} jitter ×Copy {a['jitter_vs_copy']:.2f}")
+              f"sem {a['semantic_x1000']:.3f} mse {a['mse']:.3f} jitter ×Copy {a['jitter_vs_copy']:.2f} "
+              f"skate {a['foot_skate_cm_per_frame']:.3f} (Copy {a['foot_skate_copy_cm_per_frame']:.3f}) "
+              f"torso {a['torso_change_median_deg'] or 0:.2f}° below floor {a['below_floor_cm']:.2f} "
+              f"(Copy {a['below_floor_copy_cm']:.2f}) cm")
     return 0
 
 

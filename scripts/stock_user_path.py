@@ -144,7 +144,7 @@ def main(zip_path: Path, repo: Path) -> None:
     tgt = _import_character(repo / "assets" / "characters" / "obese_man.glb")
     src.name, tgt.name = "Performer", "Hero"
     src.location.x, tgt.location.x = -0.7, 0.7
-    _animate(src, "Fold", 1.6)
+    _animate(src, "Fold", 2.4)  # deep enough to take the forearms into the obese body under Copy
     t = step("scene: thin_woman (animated) and obese_man imported", t)
     assert "r2et" in methods.available_methods(), methods.available_methods()
     settings = scene.r2et

@@ -28,6 +28,18 @@ def scene(installed_extension, empty_scene, model_file):
     prefs = bpy.context.preferences.addons[installed_extension.__name__].preferences
     prefs.model_file = str(model_file)
     assert prefs.status == "", prefs.status
+    # The sliders' mechanics need a shape correction on every frame: the do-no-harm checks
+    # (core/residual_checks.py) would keep these synthetic poses, which never reach the body, at
+    # q^γ, where a slider has nothing to blend. So this module's "r2et" runs without them.
+    methods = _ext(installed_extension, "core.methods")
+    checked = methods._REGISTRY["r2et"]
+
+    def unchecked():
+        m = checked()
+        m.checks = False
+        return m
+
+    methods._REGISTRY["r2et"] = unchecked
     yield empty_scene
     prefs.model_file = ""
 

@@ -156,3 +156,11 @@ def test_merge_results_joins_methods_of_one_protocol_only():
     assert set(merged["traces"]) == {"copy", "optim"} and merged["wall_seconds"] == 7.0
     with pytest.raises(ValueError, match="frame_step"):
         merge_results(base, dict(other, frame_step=2))
+
+
+def test_action_group_of_clip_names():
+    from r2et_blender.bench import runner
+
+    assert runner.action_group("dataset-1_raise-up-both-hands_feminine_016@40") == "raise-up-both-hands"
+    assert runner.action_group("dataset-2_run_youthful_006") == "run"
+    assert runner.action_group("walk_hero") is None and runner.action_group("demo") is None

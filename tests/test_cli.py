@@ -448,7 +448,8 @@ def test_balance_shape_differs_from_learned_in_the_limbs_only(balance_runs):
     shape, learned = _read_result(balance_runs["shape"]), _read_result(balance_runs["learned"])
     moved = _differing(shape, learned)
     assert moved and moved <= _limb_bones(shape), moved
-    assert len(moved) >= 6  # most limb bones move (a random gate is not all 1)
+    # (only the limbs the do-no-harm checks give a reason move: the arm near the body; the legs
+    # keep Copy while the feet are planted)
     for j in balance.BALANCE_JOINTS:
         assert _joint_settings(shape, j) == ("fixed", 1.0, 1.0)
         assert _joint_settings(learned, j) == ("learned", 1.0, 0.5)

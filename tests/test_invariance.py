@@ -68,7 +68,7 @@ def without_root(q: np.ndarray) -> np.ndarray:
     return q[:, 1:]
 
 
-@pytest.mark.parametrize("shift", [(5.0, 0.0, 0.0), (0.0, 3.0, -40.0), (1.0e4, 0.0, 1.0e4)])
+@pytest.mark.parametrize("shift", [(1.0, 0.0, 0.0), (5.0, 0.0, 0.0), (0.0, 3.0, -40.0), (1.0e4, 0.0, 1.0e4), (1.0e6, 0.0, 0.0)])
 def test_source_place_does_not_change_the_result(setup, shift):
     method, motion, target, ref = setup
     res = method.retarget(moved_motion(motion, shift=shift), target)

@@ -326,7 +326,8 @@ def test_r2et_inference_reports_chunks(scene, installed_extension, random_r2et):
     report = pipeline.retarget_objects(src, tgt, method=random_r2et, progress=seen.append)
     assert report.method == "r2et"
     infer = [(p.done, p.total) for p in seen if p.stage == "infer"]
-    chunks = [(min(k, FRAMES), FRAMES) for k in range(64, FRAMES + 64, 64)]
+    ends = [min(k, FRAMES) for k in range(64, FRAMES + 64, 64)]  # the skeleton stage, then the shape stage
+    chunks = [(e // 2, FRAMES) for e in ends] + [((FRAMES + e) // 2, FRAMES) for e in ends]
     assert infer[:len(chunks)] == chunks, infer
     job = progress.RetargetJob(src, tgt, method=random_r2et, threaded=True)
     job.run()

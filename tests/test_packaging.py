@@ -131,8 +131,9 @@ def test_add_on_modules_never_import_the_tools():
     for rel in _source_files("**/*.py"):
         if _is_tool(rel):
             continue
-        for m in pattern.finditer((PACKAGE_DIR / rel).read_text(encoding="utf-8")):
-            line = m.group(0).strip()
+        text = (PACKAGE_DIR / rel).read_text(encoding="utf-8")
+        for m in pattern.finditer(text):
+            line = text[m.start():text.find("\n", m.start())].strip()
             if rel == "core/methods.py" and "training.optim" in line:
                 continue
             if rel == "cli.py":  # the subprograms, imported by name with a one-line error

@@ -172,3 +172,41 @@ def test_no_arm_ends_deeper_than_copy(broad_character):
     assert (depth(geo, plain.rotations, "left_arm") < -0.02).all()
     assert RC.summary(checked.info["skeleton_scale"], checked.info["copy_guard_scale"], checked.info["planted"])
     assert RC.summary(None) == ""
+
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wave_results(bandai_clip):
+    """A real Bandai Namco clip (a wave) read from its BVH onto the bundled average-build man, with
+    Copy and the default R²ET (the numpy backend: what stock Blender runs)."""
+    from r2et_blender.bench import cli
+    from r2et_blender.core.methods import get_method, set_backend
+
+    motion = cli.load_file_motions([bandai_clip("dataset-1_bye_feminine_001.bvh")])[0].motion
+    character = cli.load_file_characters([REPO / "assets" / "characters" / "average_man.glb"])[0].character
+    set_backend("numpy")
+    try:
+        r2et = get_method("r2et").retarget(motion, character)
+    finally:
+        set_backend("auto")
+    return character, get_method("copy").retarget(motion, character), r2et
+
+
+def test_wave_keeps_the_hand_where_copy_has_it(wave_results):
+    """The issue's case: the waving hand stays at the face (within 5 cm of Copy's height on every
+    frame), and head, neck and spine keep Copy's directions (median within 2°)."""
+    from r2et_blender.core.harm_metrics import torso_change_deg
+
+    character, copy, r2et = wave_results
+
+    def hands(result):
+        pos = kinematics.forward_kinematics(result.rotations, character.offsets, root_position=result.root_positions)[1]
+        return pos[:, [J["LeftHand"], J["RightHand"]], 1]
+
+    h_copy, h_r2et = hands(copy), hands(r2et)
+    waving = int(np.argmax(h_copy.max(axis=0)))
+    assert h_copy[:, waving].max() > 1.3  # the clip waves at head height on this 1.7 m man
+    assert np.abs(h_r2et - h_copy).max() < 0.05, np.abs(h_r2et - h_copy).max(axis=0)
+    assert np.median(torso_change_deg(r2et.rotations, copy.rotations)) <= 2.0

@@ -61,7 +61,7 @@ def _animate(arm) -> None:
     import bpy
 
     for i, f in enumerate(FRAMES):
-        a = 0.3 * i
+        a = 0.65 * i  # the last frames take the forearms into the obese body under Copy
         for bone, sign in (("LeftArm", 1.0), ("RightArm", -1.0)):
             pb = arm.pose.bones[bone]
             pb.rotation_mode = "QUATERNION"

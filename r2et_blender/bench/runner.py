@@ -59,6 +59,15 @@ def _split_key(b: BenchCharacter, m: BenchMotion) -> str:
     return f"{b.split or 'any'} character / {m.split or 'any'} motion"
 
 
+def action_group(motion_name: str) -> str | None:
+    """The action of a Bandai Namco clip name (``dataset-1_raise-up-both-hands_feminine_016@40``
+    → ``raise-up-both-hands``), None for other names: the benchmark reports each action apart."""
+    parts = motion_name.split("@", 1)[0].split("_")
+    if len(parts) < 4 or not parts[0].startswith("dataset-") or not parts[-1].isdigit():
+        return None
+    return "_".join(parts[1:-2])
+
+
 @dataclass
 class _Acc:
     """Running sums of one method on one group."""
@@ -187,6 +196,8 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
                 floor).mean())
             skate_copy = metrics.foot_skate(pos_ref)
             groups = ["all", _split_key(B, bm), f"pair {a_name} → {b_name}"]
+            if action_group(bm.name):
+                groups.append(f"action {action_group(bm.name)}")
             for name, method in methods.items():
                 t0 = time.perf_counter()
                 res = method.retarget(perf_motion, B.character)

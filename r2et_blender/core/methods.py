@@ -93,6 +93,8 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
      {"guard": False}),
     ("r2et_no_step", "R²ET w/o contact step",
      "full R²ET without the contact step (touching hands as the networks put them)", {"contact_step": False}),
+    ("r2et_no_checks", "R²ET w/o checks",
+     "full R²ET without the do-no-harm checks (every residual of the networks on every frame)", {"checks": False}),
 )
 """The one table of R²ET variants: (name, label, description, method keyword arguments). Every
 way of choosing weights (bundled, ``--weights``, the add-on preferences' Model File) registers

@@ -720,23 +720,11 @@ def load_cached(path, dtype=np.float32) -> NumpyR2ET:
     return _LOADED[key]
 
 
-VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
-    ("r2et", "R²ET", "residual retargeting network: skeleton + shape modules, learned gate", {}),
-    ("r2et_wo_gw", "R²ET w/o shape & gate", "skeleton-aware module only (the paper's w/oGW)",
-     {"strength": 0.0}),
-    ("r2et_wo_w", "R²ET w/o gate", "shape module at full weight, no gate (the paper's w/oW)",
-     {"joint_modes": "fixed", "joint_weights": 1.0}),
-    ("r2et_no_guard", "R²ET w/o guard", "full R²ET without the contact guard (the networks' shape correction as is)",
-     {"guard": False}),
-    ("r2et_no_step", "R²ET w/o contact step",
-     "full R²ET without the contact step (touching hands as the networks put them)", {"contact_step": False}),
-)
-"""(name, label, description, method kwargs) of the registered methods; the same as the torch
-variants of :func:`r2et_blender.core.methods._register_torch_methods`."""
+from .methods import VARIANTS  # noqa: E402  (the one table of variants, re-exported)
 
 
 def register_numpy_methods(npz_path, dtype=np.float32, **method_kwargs) -> None:
-    """Register the :data:`VARIANTS` (``r2et``, ``r2et_wo_gw``, ``r2et_wo_w``, ``r2et_no_guard``, ``r2et_no_step``) on the numpy backend with the weights
+    """Register the :data:`VARIANTS` (``r2et``, ``r2et_wo_gw``, ``r2et_wo_w``, ``r2et_no_guard``, ``r2et_no_step``, ``r2et_no_checks``) on the numpy backend with the weights
     of ``npz_path`` (read on first use, re-read when the file changes). Replaces any torch
     registration of the same names. ``method_kwargs`` go to every :class:`NumpyR2ETMethod`;
     a variant's own settings (w/oGW's strength, w/oW's fixed weights) take precedence."""

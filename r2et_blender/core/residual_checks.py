@@ -49,7 +49,7 @@ GROUPS: dict[str, tuple[int, ...]] = {
 }
 """The joint groups whose skeleton residual is kept or dropped together, in the order they are
 decided (arms first: they carry most of a pose's meaning)."""
-SCALES: tuple[float, ...] = (1.0, 0.5, 0.0)
+SCALES: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25, 0.0)
 MIN_GAIN = 0.02
 """A residual must lower the frame's semantic loss by more than this share of the Copy's."""
 KEEP_GAIN = 0.75
