@@ -309,7 +309,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         reason = residual_checks.shape_reason(far if dist_copy is None else dist_copy,
                                               far if dist_sem is None else dist_sem, source_dist, planted)
         q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
-        q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape)
+        q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
     step_weight = None
     if getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
         from .contact_step import contact_step

@@ -54,9 +54,10 @@ MIN_GAIN = 0.02
 """A residual must lower the frame's semantic loss by more than this share of the Copy's."""
 KEEP_GAIN = 0.75
 """Of the scales that lower the loss, the smallest that keeps this share of the best gain."""
-NEAR_BODY_M = 0.05
+NEAR_BODY_M = 0.0
 """An arm whose hand or forearm comes this close (reference metres) to the body's coarse hulls
-may need the shape correction."""
+may need the shape correction: 0, inside only (a margin of 5 cm changed none of the validation
+probe's figures by more than 1 %)."""
 TOUCH_M = 0.04
 """A performer's hand this close to its body (reference metres) is a contact the shape
 correction may serve (twice the contact step's touching distance, where its weight reaches 0)."""
@@ -230,13 +231,17 @@ MINIMAL_SCALES: tuple[float, ...] = (0.25, 0.5, 0.75)
 MINIMAL_TOLERANCE_M = 0.005
 
 
-def minimal_shape(geo, q_sem: np.ndarray, q_shape: np.ndarray, spread_frames: int = SPREAD_FRAMES):
+def minimal_shape(geo, q_sem: np.ndarray, q_shape: np.ndarray, spread_frames: int = SPREAD_FRAMES,
+                  source_dist=None):
     """``q_shape`` with each arm's shape residual scaled down to the smallest share of
     :data:`MINIMAL_SCALES` that takes the arm's hand and forearm as far out of the body as the
     whole residual does, up to the body's surface (each region's signed distance at least
     min(d_full, 0) − :data:`MINIMAL_TOLERANCE_M`): the correction moves the arm only as far as it
     needs to, which keeps the pose's joint distances (its meaning) closer to the performer's.
-    Only frames where the residual moves an arm are tried; the shares are eased over time.
+    Only frames where the residual moves an arm are tried, and not those where the performer's
+    hand touches its body (``source_dist`` (T, 2) within :data:`TOUCH_M`; None: unknown): there
+    where the hand goes is the motion's meaning, which the networks and the contact step serve.
+    The shares are eased over time.
     ``geo``: the target's :class:`.contact_features.ContactGeometry` (None: unchanged).
     Returns (q_shape, (T, 2) share kept per arm)."""
     from . import contact_features as CF
@@ -250,6 +255,8 @@ def minimal_shape(geo, q_sem: np.ndarray, q_shape: np.ndarray, spread_frames: in
         return q_shape, share
     arms = [list(skeleton.LIMB_JOINTS[limb]) for limb in ARM_REGIONS]
     moved = np.stack([Q.angle_between(q_sem[:, j], q_shape[:, j]).max(axis=-1) > 1e-4 for j in arms], axis=-1)
+    if source_dist is not None:
+        moved &= ~(np.asarray(source_dist, dtype=np.float64) < TOUCH_M)
     frames = np.flatnonzero(moved.any(axis=-1))
     if not len(frames):
         return q_shape, share

@@ -37,6 +37,53 @@ def bench_table(results: dict, group: str = "all") -> str:
     return "\n".join(lines)
 
 
+def harm_table(results: dict, group: str = "all") -> str:
+    """Do-no-harm measures against Copy (issue: never worse than Copy): the median change of the
+    spine, neck and head directions, the mesh's depth below its floor and the foot skate."""
+    lines = ["| Method | Torso/neck/head Δ° (median) | Below floor cm (Copy) | Foot skate cm/f (Copy) |",
+             "|---|---:|---:|---:|"]
+    for key, label in ROWS:
+        row = results["methods"].get(key, {}).get(group)
+        if row is None or "below_floor_cm" not in row:
+            continue
+        lines.append(f"| {label} | {_f(row.get('torso_change_median_deg'), '{:.2f}')} | "
+                     f"{_f(row['below_floor_cm'], '{:.2f}')} ({_f(row.get('below_floor_copy_cm'), '{:.2f}')}) | "
+                     f"{_f(row['foot_skate_cm_per_frame'], '{:.3f}')} ({_f(row.get('foot_skate_copy_cm_per_frame'), '{:.3f}')}) |")
+    return "\n".join(lines)
+
+
+def _ratio(row: dict, copy: dict, key: str) -> str:
+    a, b = row.get(key), copy.get(key)
+    return "–" if a is None or not b else f"{a / b:.2f}×"
+
+
+def group_table(results: dict, method: str = "r2et", prefix: str = "action ") -> str:
+    """``method`` against Copy on each group whose name starts with ``prefix`` (the benchmark's
+    action groups, or ``pair `` for character pairs): penetration, contact and semantic error as
+    ratios to Copy's on the same windows."""
+    rows = results["methods"].get(method, {})
+    copy = results["methods"].get("copy", {})
+    lines = [f"| {prefix.strip().capitalize()} | Frames | Pen. % (Copy) | Pen. ×Copy | Contact ×Copy | Sem. ×Copy |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for group in sorted(g for g in rows if g.startswith(prefix)):
+        r, c = rows[group], copy.get(group, {})
+        lines.append(f"| {group[len(prefix):]} | {r.get('frames', '–')} | "
+                     f"{_f(r['penetration_pct'], '{:.2f}')} ({_f(c.get('penetration_pct'), '{:.2f}')}) | "
+                     f"{_ratio(r, c, 'penetration_pct')} | {_ratio(r, c, 'contact_cm')} | {_ratio(r, c, 'semantic_x1000')} |")
+    return "\n".join(lines)
+
+
+MOTIONS = (
+    "Trained on `dataset-2` of the Bandai Namco Research Motion Dataset (one capture studio, its "
+    "performers and skeleton: locomotion, gestures and everyday actions in several styles). Validated "
+    "on `dataset-1-subset` of the same archive: other clips and performers, but the same studio and "
+    "skeleton, so the validation figures do not show how the networks carry over to other capture labs; "
+    "no action group was held out in training. At inference the do-no-harm checks "
+    "(`core/residual_checks.py`) keep a correction only where a frame gives a reason for it, which is "
+    "what protects motions unlike these."
+)
+
+
 def _stage_seconds(stage_seconds: dict, n: int) -> float:
     """A stage's seconds from the trainer's ``stage_seconds`` (keys ``stage1``; older ``1``)."""
     for key in (f"stage{n}", str(n), n):
@@ -78,7 +125,10 @@ def card(meta: dict, config: dict, results: dict | None, weights: Path, note: st
                 f"Unseen characters × unseen motions: {results['windows']} windows of 120 frames from `dataset-1-subset`, "
                 f"{len(results['pairs'])} ordered pairs of the validation cast ({results.get('pairs_per_window')} per window), "
                 f"mesh measures every {results['frame_step']} frames (`python -m r2et_blender bench --split val`).", "",
-                bench_table(results), ""]
+                bench_table(results), "",
+                "### Do no harm (against Copy on the same windows)", "", harm_table(results), "",
+                "### Each action group of the validation motions (full R²ET)", "", group_table(results), ""]
+    out += ["## Motion distributions", "", MOTIONS, ""]
     out += ["## Config", "", "```json", json.dumps(config, indent=1), "```", ""]
     return "\n".join(out)
 
