@@ -31,7 +31,6 @@ import numpy as np
 from . import kinematics
 from . import quaternion as Q
 from . import skeleton, temporal
-from .semantic_inputs import semantic_loss
 
 __all__ = ["GROUPS", "SCALES", "MIN_GAIN", "NEAR_BODY_M", "planted_feet", "select_skeleton_residual",
            "shape_reason", "scale_residual", "SkeletonChoice", "summary"]
@@ -101,6 +100,14 @@ def scale_residual(base: np.ndarray, q: np.ndarray, scale: np.ndarray) -> np.nda
     return Q.normalize(Q.multiply(base, Q.nlerp(Q.identity(res.shape[:-1]), res, scale[..., None])))
 
 
+def _semantic_matrix(pos: np.ndarray) -> np.ndarray:
+    """:func:`.semantic_inputs.semantic_matrix` (the same numbers), with the distances taken as
+    square roots of summed squares: np.linalg.norm was most of the checks' time."""
+    diff = pos[..., :, None, :] - pos[..., None, :, :]
+    d = np.sqrt(np.einsum("...k,...k->...", diff, diff))
+    return d / np.maximum(d.sum(-1, keepdims=True), 1e-12)
+
+
 def _joint_scale(group_scale: np.ndarray) -> np.ndarray:
     """(T, G) per-group scales → (T, 22) per joint."""
     out = np.ones((group_scale.shape[0], skeleton.NUM_JOINTS))
@@ -137,11 +144,16 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
     if t == 0:
         return q_sem.copy(), SkeletonChoice(scale, np.zeros(0), np.zeros(0))
     zero = np.zeros((t, 3))
-    pos_src = kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1]
+    m_src = _semantic_matrix(kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1])
 
-    def loss_of(sc: np.ndarray) -> np.ndarray:
-        q = scale_residual(q_copy, q_sem, _joint_scale(sc))
-        return semantic_loss(kinematics.forward_kinematics(q, offsets_tgt, root_position=zero)[1], pos_src)
+    def losses(scales: np.ndarray) -> np.ndarray:
+        """(S, T) the semantic loss of each of S (T, G) group-scale settings, in one batch (one
+        forward kinematics over S·T frames: the trials of a group cost one call, not S)."""
+        n = len(scales)
+        q = scale_residual(np.tile(q_copy, (n, 1, 1)), np.tile(q_sem, (n, 1, 1)),
+                           _joint_scale(scales.reshape(n * t, -1)))
+        pos = kinematics.forward_kinematics(q, offsets_tgt, root_position=np.zeros((n * t, 3)))[1]
+        return ((_semantic_matrix(pos).reshape(n, t, *m_src.shape[1:]) - m_src) ** 2).sum((-1, -2))
 
     forced = np.zeros((t, len(groups)), dtype=bool)
     if planted is not None:
@@ -150,14 +162,11 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
             forced[:, groups.index(name)] = planted[:, k]
         forced[:, groups.index("root")] = planted.any(axis=-1)
     scale[forced] = 0.0
-    loss_copy = semantic_loss(kinematics.forward_kinematics(q_copy, offsets_tgt, root_position=zero)[1], pos_src)
+    loss_copy = losses(np.zeros((1, t, len(groups))))[0]
     for g in range(len(groups)):
-        trials = []
-        for s in SCALES:
-            sc = scale.copy()
-            sc[:, g] = np.where(forced[:, g], 0.0, s)
-            trials.append(loss_of(sc))
-        trials = np.stack(trials, axis=-1)                      # (T, len(SCALES))
+        trials = np.repeat(scale[None], len(SCALES), axis=0)
+        trials[:, :, g] = np.where(forced[None, :, g], 0.0, np.asarray(SCALES)[:, None])
+        trials = losses(trials).T                               # (T, len(SCALES))
         none = trials[:, SCALES.index(0.0)]
         gain = none - trials.min(axis=-1)
         # the smallest share that keeps KEEP_GAIN of the best gain: move as little as needed
@@ -167,8 +176,7 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
         scale[:, g] = np.where(forced[:, g], 0.0, chosen)
     scale = temporal.ease_scales(scale, spread_frames) if t > 1 else scale
     q = scale_residual(q_copy, q_sem, _joint_scale(scale))
-    loss = semantic_loss(kinematics.forward_kinematics(q, offsets_tgt, root_position=zero)[1], pos_src)
-    return q, SkeletonChoice(scale, loss_copy, loss)
+    return q, SkeletonChoice(scale, loss_copy, losses(scale[None])[0])
 
 
 def shape_reason(dist_copy, dist_sem, source_dist, planted, spread_frames: int = SPREAD_FRAMES) -> np.ndarray:
