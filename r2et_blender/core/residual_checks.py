@@ -144,16 +144,23 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
     if t == 0:
         return q_sem.copy(), SkeletonChoice(scale, np.zeros(0), np.zeros(0))
     zero = np.zeros((t, 3))
-    m_src = _semantic_matrix(kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1])
+    m_src = _semantic_matrix(kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1]).astype(np.float32)
+    # The trials run in float32 (half the memory traffic of float64): they decide between shares
+    # whose losses differ by at least MIN_GAIN of Copy's, far above float32's rounding.
+    q_copy32 = q_copy.astype(np.float32)
+    res32 = Q.standardize(Q.multiply(Q.inverse(q_copy), q_sem)).astype(np.float32)
+    offsets_tgt32 = np.asarray(offsets_tgt, dtype=np.float32)
 
     def losses(scales: np.ndarray) -> np.ndarray:
         """(S, T) the semantic loss of each of S (T, G) group-scale settings, in one batch (one
         forward kinematics over S·T frames: the trials of a group cost one call, not S)."""
         n = len(scales)
-        q = scale_residual(np.tile(q_copy, (n, 1, 1)), np.tile(q_sem, (n, 1, 1)),
-                           _joint_scale(scales.reshape(n * t, -1)))
-        pos = kinematics.forward_kinematics(q, offsets_tgt, root_position=np.zeros((n * t, 3)))[1]
-        return ((_semantic_matrix(pos).reshape(n, t, *m_src.shape[1:]) - m_src) ** 2).sum((-1, -2))
+        share = _joint_scale(scales.reshape(n * t, -1)).astype(np.float32)[..., None]
+        part = share * np.tile(res32, (n, 1, 1))                # nlerp(1, Δ_s, share), Δ_s with w ≥ 0
+        part[..., 0] += 1.0 - share[..., 0]
+        q = Q.multiply(np.tile(q_copy32, (n, 1, 1)), Q.normalize(part))
+        pos = kinematics.forward_kinematics(q, offsets_tgt32, root_position=np.zeros((n * t, 3), np.float32))[1]
+        return ((_semantic_matrix(pos).reshape(n, t, *m_src.shape[1:]) - m_src) ** 2).sum((-1, -2), dtype=np.float64)
 
     forced = np.zeros((t, len(groups)), dtype=bool)
     if planted is not None:
@@ -164,6 +171,11 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
     scale[forced] = 0.0
     loss_copy = losses(np.zeros((1, t, len(groups))))[0]
     for g in range(len(groups)):
+        if groups[g] == "root":
+            # the root's residual turns the whole body rigidly, which no joint distance sees: it
+            # never lowers the semantic loss, so the root keeps Copy (no trials needed)
+            scale[:, g] = 0.0
+            continue
         trials = np.repeat(scale[None], len(SCALES), axis=0)
         trials[:, :, g] = np.where(forced[None, :, g], 0.0, np.asarray(SCALES)[:, None])
         trials = losses(trials).T                               # (T, len(SCALES))
