@@ -55,9 +55,27 @@ def inputs(bandai_clip, tmp_path_factory):
         paths[name] = folder / f"{name}.bvh"
         paths[name].write_text(body)
     targets = {"ref": export_test_character(folder / "t_ref.glb", width_scale=1.5),
+               "x1000": _scaled_target(folder / "t_x1000.glb", 1000.0),
                "cm": export_test_character(folder / "t_cm.glb", width_scale=1.5, units="cm"),
                "far": export_test_character(folder / "t_far.glb", width_scale=1.5, location=(300.0, -40.0, 0.0))}
     return folder, paths, targets
+
+
+def _scaled_target(path, scale: float):
+    """The reference target with its armature object scaled ×``scale`` (the mesh, its child,
+    with it), exported as it is: a rig whose object scale is far from 1."""
+    import bpy
+
+    import rigs
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    arm, mesh = rigs.build_character(width_scale=1.5)
+    arm.scale = (scale, scale, scale)
+    bpy.context.view_layer.update()
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(ob in (arm, mesh))
+    bpy.ops.export_scene.gltf(filepath=str(path), use_selection=True, export_format="GLB")
+    return path
 
 
 def _run(folder, source, target, name):
@@ -76,7 +94,8 @@ def reference(inputs):
     return _run(folder, paths["ref"], targets["ref"], "ref")
 
 
-@pytest.mark.parametrize("source,target", [("metres", "ref"), ("mm_far", "ref"), ("ref", "cm"), ("ref", "far")])
+@pytest.mark.parametrize("source,target", [("metres", "ref"), ("mm_far", "ref"), ("ref", "cm"), ("ref", "far"),
+                                           ("ref", "x1000")])
 def test_same_pose_from_other_units_and_places(inputs, reference, source, target):
     folder, paths, targets = inputs
     got = _run(folder, paths[source], targets[target], f"{source}_{target}")
