@@ -15,25 +15,11 @@ log() { printf '[test.sh] %s\n' "$*" >&2; }
 die() { log "error: $*"; exit 2; }
 
 # --- virtual environment ------------------------------------------------------------------------
-if [ ! -x "$VPY" ]; then
-    BASE_PY=""
-    for cand in "${PYTHON:-}" python3.11 python3; do
-        [ -n "$cand" ] || continue
-        if command -v "$cand" >/dev/null 2>&1 &&
-            "$cand" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
-            BASE_PY="$cand"
-            break
-        fi
-    done
-    [ -n "$BASE_PY" ] || die "Python 3.11 is required (bpy 5.0.1 supports only 3.11); install python3.11 (with venv) or set PYTHON"
-    log "creating $VENV with $BASE_PY"
-    "$BASE_PY" -m venv "$VENV" </dev/null || die "could not create $VENV (is the python3.11-venv package installed?)"
-fi
-"$VPY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' ||
-    die "$VENV is not a Python 3.11 environment; remove it and rerun"
+source "$ROOT/scripts/venv.sh"
+ensure_venv "$VENV"
 
 # --- dependencies (skipped when the stamp matches) ----------------------------------------------
-want_stamp="$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)"
+want_stamp="$(cat pyproject.toml scripts/setup.sh scripts/venv.sh | sha256sum | cut -d' ' -f1)"
 have_stamp="$(cat "$STAMP" 2>/dev/null || true)"
 
 # The editable install must point at this checkout (a copied .venv would point elsewhere).

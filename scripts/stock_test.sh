@@ -21,20 +21,8 @@ export PIP_NO_INPUT=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_PROGRESS_BAR=off
 log() { printf '[stock_test.sh] %s\n' "$*" >&2; }
 die() { log "error: $*"; exit 2; }
 
-if [ ! -x "$SPY" ]; then
-    BASE_PY=""
-    for cand in "${PYTHON:-}" python3.11 python3; do
-        [ -n "$cand" ] || continue
-        if command -v "$cand" >/dev/null 2>&1 &&
-            "$cand" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
-            BASE_PY="$cand"
-            break
-        fi
-    done
-    [ -n "$BASE_PY" ] || die "Python 3.11 is required (bpy 5.0.1 supports only 3.11)"
-    log "creating $SVENV with $BASE_PY"
-    "$BASE_PY" -m venv "$SVENV" </dev/null || die "could not create $SVENV"
-fi
+source "$ROOT/scripts/venv.sh"
+ensure_venv "$SVENV"
 want_stamp="$(sha256sum "$ROOT/scripts/stock_test.sh" | cut -d' ' -f1)"
 if [ "$(cat "$STAMP" 2>/dev/null || true)" != "$want_stamp" ]; then
     log "installing bpy==5.0.1 alone into $SVENV (quiet)"

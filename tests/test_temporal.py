@@ -1,9 +1,9 @@
-"""Temporal smoothing of R²ET's residuals (core/temporal.py, r2et_inference.smooth_residuals)."""
+"""Temporal smoothing of R²ET's residuals (core/temporal.py, r2et_inference.smooth_residual)."""
 import numpy as np
 
 from r2et_blender.core import quaternion as Q
 from r2et_blender.core import temporal
-from r2et_blender.core.r2et_inference import smooth_residuals
+from r2et_blender.core.r2et_inference import smooth_residual
 
 
 def random_unit(rng, shape):
@@ -37,21 +37,17 @@ def test_smooth_rotations_unit_and_sign_invariant():
     assert np.allclose(np.abs(np.sum(a * b, axis=-1)), 1.0, atol=1e-9)  # same rotations
 
 
-def test_smooth_residuals_keeps_input_detail_and_smooths_what_networks_add():
+def test_smooth_residual_keeps_input_detail_and_smooths_what_networks_add():
     rng = np.random.default_rng(2)
     t = 120
     q_in = random_unit(rng, (t, 22))                                   # arbitrary (even jumpy) input
     const = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), np.full((22,), 0.2))
     q_sem = Q.multiply(q_in, np.broadcast_to(const, (t, 22, 4)))        # a constant residual
-    q_shape = q_sem.copy()
-    w = np.full((t, 22), 0.7)
-    s_sem, s_shape, s_w = smooth_residuals(q_in, q_sem, q_shape, w, 2.0)
+    s_sem = smooth_residual(q_in, q_sem, 2.0)
     assert np.allclose(np.abs(np.sum(s_sem * q_sem, -1)), 1.0, atol=1e-9)   # unchanged
-    assert np.allclose(np.abs(np.sum(s_shape * q_shape, -1)), 1.0, atol=1e-9)
-    assert np.allclose(s_w, 0.7)
     # a residual that wobbles frame to frame is smoothed
     ang = 0.1 * np.where(np.arange(t) % 2 == 0, 1.0, -1.0)
     wob = Q.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.broadcast_to(ang[:, None], (t, 22)))
-    s_sem, _, _ = smooth_residuals(q_in, Q.multiply(q_in, wob), Q.multiply(q_in, wob), w, 2.0)
+    s_sem = smooth_residual(q_in, Q.multiply(q_in, wob), 2.0)
     resid = Q.multiply(Q.inverse(q_in), s_sem)
     assert Q.angle(resid).max() < 0.02

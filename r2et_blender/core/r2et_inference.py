@@ -20,7 +20,7 @@ from .types import Character, Motion, RetargetResult
 NUM_JOINTS = skeleton.NUM_JOINTS
 DEFAULT_SMOOTHING_S = 0.05
 """σ (seconds) of the Gaussian that smooths the networks' residuals and gate over time
-(:func:`smooth_residuals`; 1.5 frames at 30 fps); 0 turns it off."""
+(:func:`smooth_residual`; 1.5 frames at 30 fps); 0 turns it off."""
 class Networks(Protocol):
     """The two stages of a backend's networks, on one chunk of frames (float32 inputs, batch 1)."""
 
@@ -207,22 +207,11 @@ def check_skeleton(motion: Motion, character: Character, geo, q_copy: np.ndarray
     return q, choice, d_copy, report.scale
 
 
-def smooth_residuals(q_in: np.ndarray, q_sem: np.ndarray, q_shape: np.ndarray, w: np.ndarray,
-                     sigma_frames: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Smooth what the networks ADD over time, not the motion: the skeleton residual
-    Δ_s = q_in⁻¹ q_sem, the shape residual Δ_g = q_sem⁻¹ q_shape (both composed on the right, as
-    the networks apply them) and the gate w, each with a Gaussian of ``sigma_frames``; the
-    source's own frame-to-frame detail in ``q_in`` is kept exactly. Returns (q_sem, q_shape, w).
-    (:func:`retarget` smooths Δ_s before the shape stage runs and Δ_g after, the same way.)"""
-    d_shape = Q.multiply(Q.inverse(q_sem), q_shape)
-    q_sem_s = _smooth_residual(q_in, q_sem, sigma_frames)
-    q_shape_s = _smooth_residual(q_sem_s, Q.multiply(q_sem_s, d_shape), sigma_frames)
-    w_s = np.clip(temporal.smooth(w, sigma_frames), 0.0, 1.0)
-    return q_sem_s, q_shape_s, w_s
-
-
-def _smooth_residual(base: np.ndarray, q: np.ndarray, sigma_frames: float) -> np.ndarray:
-    """base · smooth(base⁻¹ q): a residual composed on the right, smoothed over time."""
+def smooth_residual(base: np.ndarray, q: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """base · smooth(base⁻¹ q): smooth what a network ADDS over time, not the motion. The residual
+    (composed on the right, as the networks apply it) is smoothed with a Gaussian of
+    ``sigma_frames``; the frame-to-frame detail of ``base`` is kept exactly. :func:`retarget`
+    smooths Δ_s = q_in⁻¹ q^γ before the shape stage runs and Δ_g = (q^γ)⁻¹ q^{γ+φ} after."""
     d = temporal.smooth_rotations(Q.multiply(Q.inverse(base), q), sigma_frames)
     return Q.normalize(Q.multiply(base, d))
 
@@ -274,7 +263,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
             progress(sl.stop // 2, t_all)
     q_sem = Q.normalize(np.concatenate(sem)) if sem else np.zeros((0, NUM_JOINTS, 4))
     if smooth:
-        q_sem = _smooth_residual(q_copy, q_sem, sigma)
+        q_sem = smooth_residual(q_copy, q_sem, sigma)
     checks = bool(getattr(method, "checks", True)) and t_all > 0
     planted = residual_checks.planted_feet(motion.positions(), motion.fps) if checks else None
     geo = contact.geometry() if t_all else None
@@ -293,7 +282,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     q_shape = Q.normalize(np.concatenate(parts["q_shape"])) if chunks else np.zeros((0, NUM_JOINTS, 4))
     w = np.concatenate(parts["w"]) if chunks else np.zeros((0, NUM_JOINTS))
     if smooth:
-        q_shape = _smooth_residual(q_sem, q_shape, sigma)
+        q_shape = smooth_residual(q_sem, q_shape, sigma)
         w = np.clip(temporal.smooth(w, sigma), 0.0, 1.0)
 
     source_dist = contact.source_distances() if t_all else None

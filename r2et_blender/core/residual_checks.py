@@ -31,6 +31,7 @@ import numpy as np
 from . import kinematics
 from . import quaternion as Q
 from . import skeleton, temporal
+from .semantic_inputs import semantic_matrix
 
 __all__ = ["GROUPS", "SCALES", "MIN_GAIN", "NEAR_BODY_M", "planted_feet", "select_skeleton_residual",
            "shape_reason", "scale_residual", "SkeletonChoice", "summary"]
@@ -100,14 +101,6 @@ def scale_residual(base: np.ndarray, q: np.ndarray, scale: np.ndarray) -> np.nda
     return Q.normalize(Q.multiply(base, Q.nlerp(Q.identity(res.shape[:-1]), res, scale[..., None])))
 
 
-def _semantic_matrix(pos: np.ndarray) -> np.ndarray:
-    """:func:`.semantic_inputs.semantic_matrix` (the same numbers), with the distances taken as
-    square roots of summed squares: np.linalg.norm was most of the checks' time."""
-    diff = pos[..., :, None, :] - pos[..., None, :, :]
-    d = np.sqrt(np.einsum("...k,...k->...", diff, diff))
-    return d / np.maximum(d.sum(-1, keepdims=True), 1e-12)
-
-
 def _joint_scale(group_scale: np.ndarray) -> np.ndarray:
     """(T, G) per-group scales → (T, 22) per joint."""
     out = np.ones((group_scale.shape[0], skeleton.NUM_JOINTS))
@@ -144,7 +137,7 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
     if t == 0:
         return q_sem.copy(), SkeletonChoice(scale, np.zeros(0), np.zeros(0))
     zero = np.zeros((t, 3))
-    m_src = _semantic_matrix(kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1]).astype(np.float32)
+    m_src = semantic_matrix(kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1]).astype(np.float32)
     # The trials run in float32 (half the memory traffic of float64): they decide between shares
     # whose losses differ by at least MIN_GAIN of Copy's, far above float32's rounding.
     q_copy32 = q_copy.astype(np.float32)
@@ -160,7 +153,7 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
         part[..., 0] += 1.0 - share[..., 0]
         q = Q.multiply(np.tile(q_copy32, (n, 1, 1)), Q.normalize(part))
         pos = kinematics.forward_kinematics(q, offsets_tgt32, root_position=np.zeros((n * t, 3), np.float32))[1]
-        return ((_semantic_matrix(pos).reshape(n, t, *m_src.shape[1:]) - m_src) ** 2).sum((-1, -2), dtype=np.float64)
+        return ((semantic_matrix(pos).reshape(n, t, *m_src.shape[1:]) - m_src) ** 2).sum((-1, -2), dtype=np.float64)
 
     forced = np.zeros((t, len(groups)), dtype=bool)
     if planted is not None:

@@ -55,8 +55,11 @@ _DESC = descendants()
 
 
 def semantic_matrix(pos: np.ndarray) -> np.ndarray:
-    """(..., J, J) pairwise joint distances of (..., J, 3) positions, each row divided by its sum."""
-    d = np.linalg.norm(pos[..., :, None, :] - pos[..., None, :, :], axis=-1)
+    """(..., J, J) pairwise joint distances of (..., J, 3) positions, each row divided by its sum
+    (in the positions' dtype; square roots of summed squares, much faster than np.linalg.norm on
+    the do-no-harm checks' many trials)."""
+    diff = pos[..., :, None, :] - pos[..., None, :, :]
+    d = np.sqrt(np.einsum("...k,...k->...", diff, diff))
     return d / np.maximum(d.sum(-1, keepdims=True), 1e-12)
 
 

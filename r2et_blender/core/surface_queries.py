@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .body import _closest_on_triangles
+
 __all__ = ["ClosedSurface", "closed_surface", "crossings", "inside", "min_distance", "spatial_groups",
            "winding_number"]
 
@@ -229,28 +231,11 @@ def winding_number(tri: np.ndarray, points: np.ndarray, chunk: int = 2048) -> np
 
 
 def _closest_sq(p, a, b, c):
-    """Squared distances of pairs (p[m], triangle a[m] b[m] c[m]) (exact: the plane projection
-    inside the triangle, else the nearest edge point)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d00 = np.einsum("ij,ij->i", ab, ab)
-    d01 = np.einsum("ij,ij->i", ab, ac)
-    d11 = np.einsum("ij,ij->i", ac, ac)
-    d20 = np.einsum("ij,ij->i", ap, ab)
-    d21 = np.einsum("ij,ij->i", ap, ac)
-    den = d00 * d11 - d01 * d01
-    good = den > 1e-300
-    inv = np.divide(1.0, den, out=np.zeros_like(den), where=good)
-    v = (d11 * d20 - d01 * d21) * inv
-    w = (d00 * d21 - d01 * d20) * inv
-    face = good & (v >= 0) & (w >= 0) & (v + w <= 1)
-    q = a + v[:, None] * ab + w[:, None] * ac
-    best = np.where(face, np.einsum("ij,ij->i", p - q, p - q), np.inf)
-    for s, e in ((a, ab), (b, c - b), (c, a - c)):
-        ee = np.einsum("ij,ij->i", e, e)
-        t = np.clip(np.divide(np.einsum("ij,ij->i", p - s, e), ee, out=np.zeros_like(ee), where=ee > 0), 0.0, 1.0)
-        q = s + t[:, None] * e
-        best = np.minimum(best, np.einsum("ij,ij->i", p - q, p - q))
-    return best
+    """Squared distances of pairs (p[m], triangle a[m] b[m] c[m]), exact: the body's
+    point-triangle kernel (:func:`.body._closest_on_triangles`)."""
+    ab, ac = b - a, c - a
+    e_len2 = np.stack([np.einsum("ij,ij->i", e, e) for e in (ab, c - b, ac)], axis=-1)
+    return _closest_on_triangles(p, a, ab, ac, e_len2)[1]
 
 
 def _box_gap(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
