@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from r2et_blender.core import quaternion as Q
-from r2et_blender.core.kinematics import forward_kinematics, local_from_world, rest_positions
+from r2et_blender.core.kinematics import forward_kinematics, local_from_world, repose_subtree, rest_positions, subtree
 from r2et_blender.core.skeleton import NUM_JOINTS, PARENTS
 
 SETTINGS = settings(max_examples=20, deadline=None)
@@ -128,3 +128,56 @@ def test_float32_kept():
     rng = np.random.default_rng(3)
     world, pos = forward_kinematics(random_rotations(rng).astype(np.float32), random_offsets(rng).astype(np.float32))
     assert world.dtype == np.float32 and pos.dtype == np.float32
+
+
+def _random_pose(rng, lead, dtype=np.float64):
+    q = Q.normalize(rng.normal(size=lead + (NUM_JOINTS, 4))).astype(dtype)
+    offsets = rng.normal(size=(NUM_JOINTS, 3)).astype(dtype)
+    return q, offsets
+
+
+@pytest.mark.parametrize("joints", [(15, 16, 17), (14,), (1, 2, 3, 4, 5), (10, 11, 12, 13), (21,)])
+def test_repose_subtree_equals_full_forward_kinematics(joints):
+    """Re-posing a limb from a known pose gives what a whole forward kinematics gives, for trials
+    batched against one base (S, T) against (T,), and leaves the base untouched."""
+    rng = np.random.default_rng(len(joints))
+    base, offsets = _random_pose(rng, (6,))
+    world, pos = forward_kinematics(base, offsets, root_position=np.zeros((6, 3)))
+    trials = np.repeat(base[None], 3, axis=0)
+    trials[:, :, list(joints)] = Q.normalize(rng.normal(size=(3, 6, len(joints), 4)))
+    w_before, p_before = world.copy(), pos.copy()
+    w_sub, p_sub = repose_subtree(world, pos, trials, offsets, joints)
+    w_full, p_full = forward_kinematics(trials, offsets, root_position=np.zeros((3, 6, 3)))
+    np.testing.assert_allclose(p_sub, p_full, atol=1e-12)
+    np.testing.assert_allclose(w_sub, w_full, atol=1e-12)
+    np.testing.assert_array_equal(world, w_before)
+    np.testing.assert_array_equal(pos, p_before)
+    untouched = [j for j in range(NUM_JOINTS) if j not in subtree(joints)]
+    np.testing.assert_array_equal(w_sub[:, :, untouched], np.broadcast_to(world[:, untouched], w_sub[:, :, untouched].shape))
+
+
+def test_subtree_and_root_refused():
+    assert subtree((15,)) == (15, 16, 17)
+    assert subtree((0,)) == tuple(range(NUM_JOINTS))
+    for j in range(1, NUM_JOINTS):  # parents precede their children, every child is inside
+        assert all(k == j or PARENTS[k] in subtree((j,)) for k in subtree((j,)))
+    q, offsets = _random_pose(np.random.default_rng(0), (2,))
+    world, pos = forward_kinematics(q, offsets)
+    with pytest.raises(ValueError, match="root"):
+        repose_subtree(world, pos, q, offsets, (0, 1))
+
+
+def test_forward_kinematics_broadcasts_per_pose_offsets_and_roots():
+    """Per-pose offsets (B, 1, J, 3) and roots (T, 3) broadcast against (B, T, J, 4) as the
+    chained single-pose definition says."""
+    rng = np.random.default_rng(3)
+    q = Q.normalize(rng.normal(size=(2, 4, NUM_JOINTS, 4)))
+    offsets = rng.normal(size=(2, 1, NUM_JOINTS, 3))
+    root = rng.normal(size=(4, 3))
+    world, pos = forward_kinematics(q, offsets, root_position=root)
+    assert world.shape == (2, 4, NUM_JOINTS, 4) and pos.shape == (2, 4, NUM_JOINTS, 3)
+    for b in range(2):
+        for t in range(4):
+            w1, p1 = forward_kinematics(q[b, t], offsets[b, 0], root_position=root[t])
+            np.testing.assert_allclose(world[b, t], w1, atol=1e-12)
+            np.testing.assert_allclose(pos[b, t], p1, atol=1e-12)

@@ -210,3 +210,25 @@ def test_wave_keeps_the_hand_where_copy_has_it(wave_results):
     assert h_copy[:, waving].max() > 1.3  # the clip waves at head height on this 1.7 m man
     assert np.abs(h_r2et - h_copy).max() < 0.05, np.abs(h_r2et - h_copy).max(axis=0)
     assert np.median(torso_change_deg(r2et.rotations, copy.rotations)) <= 2.0
+
+
+@pytest.mark.parametrize("group", [g for g in RC.GROUPS if g != "root"])
+def test_incremental_semantic_trials_equal_the_whole_loss(group):
+    """The trials' loss from the changed distances only equals the semantic loss of the whole
+    pose (forward kinematics and the full matrix), for every joint group."""
+    rng = np.random.default_rng(7)
+    offsets_src, offsets_tgt = synthetic_offsets(), synthetic_offsets(scale=0.9, arm=1.3)
+    t = 9
+    q_src = Q.normalize(rng.normal(size=(t, skeleton.NUM_JOINTS, 4)) * [4, 1, 1, 1])
+    base = Q.normalize(q_src + 0.1 * rng.normal(size=q_src.shape))
+    zero = np.zeros((t, 3))
+    pos_src = kinematics.forward_kinematics(q_src, offsets_src, root_position=zero)[1]
+    trials = RC._SemanticTrials(pos_src, offsets_tgt, base)
+    pos_base = kinematics.forward_kinematics(base, offsets_tgt, root_position=zero)[1]
+    np.testing.assert_allclose(trials.loss(), semantic_loss(pos_base, pos_src), rtol=1e-4)
+    joints = RC.GROUPS[group]
+    q_joints = Q.normalize(rng.normal(size=(3, t, len(joints), 4)))
+    q_full = np.repeat(base[None], 3, axis=0)
+    q_full[:, :, list(joints)] = q_joints
+    pos = kinematics.forward_kinematics(q_full, offsets_tgt, root_position=np.zeros((3, t, 3)))[1]
+    np.testing.assert_allclose(trials.trials(joints, q_joints), semantic_loss(pos, pos_src[None]), rtol=1e-4)

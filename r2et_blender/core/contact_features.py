@@ -142,15 +142,20 @@ def geometry(offsets, vertices, weights) -> ContactGeometry:
                            hulls)
 
 
-def region_distances(geo: ContactGeometry, rotations, regions: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def region_distances(geo: ContactGeometry, rotations, regions=None) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance (metres, negative inside) of each region's nearest sample point to the
     body and the body's outward normal there (world frame), for local ``rotations`` (..., 22, 4)
     on ``geo``'s skeleton with the root at the origin: ((..., R), (..., R, 3)). A region without
     samples, or a character without body parts, gives +inf and a zero normal. ``regions``: only
-    the first that many of :data:`REGIONS` (the same values, less work)."""
-    if regions is not None and regions < len(geo.points):
-        geo = replace(geo, points=geo.points[:regions], point_weights=geo.point_weights[:regions],
-                      point_valid=geo.point_valid[:regions])
+    the first that many of :data:`REGIONS`, or only those indices of it, in that order (the same
+    values, less work: the body parts are torso and head, so a region's distance depends on its
+    own limb's pose only)."""
+    if regions is not None:
+        pick = list(range(min(int(regions), len(geo.points)))) if isinstance(regions, (int, np.integer)) \
+            else [int(r) for r in regions]
+        if pick != list(range(len(geo.points))):
+            geo = replace(geo, points=geo.points[pick], point_weights=geo.point_weights[pick],
+                          point_valid=geo.point_valid[pick])
     q = np.asarray(rotations, dtype=np.float64)
     lead = q.shape[:-2]
     r_count, k = geo.points.shape[:2]

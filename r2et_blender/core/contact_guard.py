@@ -39,7 +39,7 @@ from . import contact_features as CF
 from . import quaternion as Q
 from . import skeleton, temporal
 
-__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "allowed_depth", "guard_shape", "summary"]
+__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "allowed_depth", "arm_trials", "guard_shape", "summary"]
 
 ARM_REGIONS: dict[str, tuple[int, ...]] = {
     "left_arm": (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm")),
@@ -97,6 +97,20 @@ def with_arm_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -
     return Q.normalize(Q.multiply(q_sem, Q.nlerp(ident, residual, s[..., None])))
 
 
+def arm_trials(geo: CF.ContactGeometry, q_sem: np.ndarray, residual: np.ndarray, open_: np.ndarray, share: float):
+    """Per arm k, the frames ``rows`` where ``open_`` (T, 2) is set and the distances (len(rows),
+    2) of the arm's two regions (:data:`ARM_REGIONS`) with its residual scaled to ``share``
+    (q^γ · nlerp(1, Δ_g, share)); only the arm's own regions are measured (the body parts are
+    torso and head, so one arm's pose does not change the other's distances). Yields (k, (rows, d))."""
+    for k, regions in enumerate(ARM_REGIONS.values()):
+        rows = np.flatnonzero(open_[:, k])
+        if len(rows):
+            trial = np.ones((len(rows), len(ARM_REGIONS)))
+            trial[:, k] = share
+            q_try = with_arm_scale(q_sem[rows], residual[rows], trial)
+            yield k, (rows, CF.region_distances(geo, q_try, regions)[0])
+
+
 def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None,
                 tolerance: float = DEFAULT_TOLERANCE_M, rest=DEFAULT_REST_M,
                 spread_frames: int = DEFAULT_SPREAD_FRAMES) -> tuple[np.ndarray, GuardReport]:
@@ -124,14 +138,13 @@ def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None
     for s in SCALES:
         if not open_.any():
             break
-        rows = np.flatnonzero(open_.any(axis=-1))
-        trial = np.where(open_[rows], s, 1.0)
-        q_try = with_arm_scale(q_sem[frames[rows]], residual[rows], trial)
-        d = CF.region_distances(geo, q_try)[0]
-        ok = ~_failing(d, allowed[frames[rows]]) | (s == 0.0)
-        accept = open_[rows] & ok
-        kept[rows] = np.where(accept, s, kept[rows])
-        open_[rows] &= ~accept
+        if s == 0.0:    # q^γ itself: always passes, nothing to measure
+            kept[open_] = 0.0
+            break
+        for k, (rows, d) in arm_trials(geo, q_sem[frames], residual, open_, s):
+            ok = (np.minimum(d, 0.0) >= allowed[frames[rows]][:, list(ARM_REGIONS.values())[k]]).all(axis=-1)
+            kept[rows[ok], k] = s
+            open_[rows[ok], k] = False
     scale[frames] = kept
     if t > 1:
         scale = temporal.ease_scales(scale, spread_frames)

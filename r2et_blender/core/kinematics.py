@@ -21,7 +21,7 @@ import numpy as np
 from . import quaternion as quat
 from .skeleton import PARENTS
 
-__all__ = ["forward_kinematics", "local_from_world", "rest_positions"]
+__all__ = ["forward_kinematics", "repose_subtree", "subtree", "local_from_world", "rest_positions"]
 
 
 def _check_parents(parents: Sequence[int], num_joints: int) -> np.ndarray:
@@ -81,16 +81,104 @@ def forward_kinematics(local_rotations, offsets, parents: Sequence[int] = PARENT
     else:
         root = offs[..., 0, :]
     lead = np.broadcast_shapes(*lead_shapes)
-
-    world = np.empty(lead + (num_joints, 4), dtype=dtype)
-    pos = np.empty(lead + (num_joints, 3), dtype=dtype)
-    world[..., 0, :] = local[..., 0, :]
-    pos[..., 0, :] = root
-    for j in range(1, num_joints):
-        p = par[j]
-        world[..., j, :] = quat.multiply(world[..., p, :], local[..., j, :])
-        pos[..., j, :] = pos[..., p, :] + quat.rotate(world[..., p, :], offs[..., j, :])
+    local = np.broadcast_to(local, lead + local.shape[-2:])
+    root = np.broadcast_to(root, lead + (3,))
+    world, pos = _forward_components(local, offs, par, root, lead)
     return world, pos
+
+
+def _planes(x: np.ndarray, m: int) -> np.ndarray:
+    """(..., J, C) rows → (C, J, M) component planes (contiguous)."""
+    return np.ascontiguousarray(x.reshape(m, x.shape[-2], x.shape[-1]).transpose(2, 1, 0))
+
+
+def _rows(x: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
+    """(C, J, M) component planes → (..., J, C) rows (contiguous)."""
+    return np.ascontiguousarray(x.transpose(2, 1, 0)).reshape(lead + x.shape[1::-1])
+
+
+def _offset_planes(offs: np.ndarray, lead: tuple[int, ...], m: int) -> np.ndarray:
+    """Offsets as (J, 3, 1) (one skeleton) or (J, 3, M) (per pose), for :func:`_repose`."""
+    if offs.ndim == 2:
+        return offs[:, :, None]
+    return np.ascontiguousarray(np.broadcast_to(offs, lead + offs.shape[-2:]).reshape(m, offs.shape[-2], 3)
+                                .transpose(1, 2, 0))
+
+
+def _forward_components(local: np.ndarray, offs: np.ndarray, par: np.ndarray, root: np.ndarray,
+                        lead: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`forward_kinematics` on component planes (see :func:`_repose`)."""
+    num_joints = local.shape[-2]
+    m = int(np.prod(lead, dtype=np.int64))
+    q = _planes(local, m)
+    world = np.empty((4, num_joints, m), dtype=local.dtype)
+    pos = np.empty((3, num_joints, m), dtype=local.dtype)
+    world[:, 0] = q[:, 0]
+    pos[:, 0] = root.reshape(m, 3).T
+    _repose(q, _offset_planes(offs, lead, m), par, world, pos, range(1, num_joints))
+    return _rows(world, lead), _rows(pos, lead)
+
+
+def _repose(q: np.ndarray, o: np.ndarray, par: np.ndarray, world: np.ndarray, pos: np.ndarray, joints) -> None:
+    """World rotations and positions of ``joints`` (in order) from their parents', in place.
+
+    Every array is laid out (component, joint, pose), so each joint's step is a few dozen
+    whole-row operations instead of dozens of small calls on interleaved (..., 4) rows (about 20×
+    faster on the do-no-harm checks' thousands of poses); the formulas are those of
+    :func:`.quaternion.multiply` and :func:`.quaternion.rotate`, term for term."""
+    tiny = world.dtype.type(np.finfo(world.dtype).tiny * 1e3)
+    for j in joints:
+        p = par[j]
+        aw, ax, ay, az = world[0, p], world[1, p], world[2, p], world[3, p]
+        bw, bx, by, bz = q[0, j], q[1, j], q[2, j], q[3, j]
+        world[0, j] = aw * bw - ax * bx - ay * by - az * bz
+        world[1, j] = aw * bx + ax * bw + ay * bz - az * by
+        world[2, j] = aw * by - ax * bz + ay * bw + az * bx
+        world[3, j] = aw * bz + ax * by - ay * bx + az * bw
+        # rotate(world[p], offset): ((w² − u·u) v + 2 (u·v) u + 2 w (u × v)) / |q|²
+        vx, vy, vz = o[j, 0], o[j, 1], o[j, 2]
+        uu = ax * ax + ay * ay + az * az
+        n2 = np.maximum(aw * aw + uu, tiny)
+        a = aw * aw - uu
+        b = 2 * (ax * vx + ay * vy + az * vz)
+        c = 2 * aw
+        pos[0, j] = pos[0, p] + (a * vx + b * ax + c * (ay * vz - az * vy)) / n2
+        pos[1, j] = pos[1, p] + (a * vy + b * ay + c * (az * vx - ax * vz)) / n2
+        pos[2, j] = pos[2, p] + (a * vz + b * az + c * (ax * vy - ay * vx)) / n2
+
+
+def subtree(joints, parents: Sequence[int] = PARENTS) -> tuple[int, ...]:
+    """``joints`` and all their descendants, in skeleton order (parents before children)."""
+    par = np.asarray(parents)
+    inside = np.zeros(len(par), dtype=bool)
+    inside[list(joints)] = True
+    for j in range(1, len(par)):
+        inside[j] |= inside[par[j]]
+    return tuple(int(j) for j in np.flatnonzero(inside))
+
+
+def repose_subtree(world_rotations, positions, local_rotations, offsets, joints,
+                   parents: Sequence[int] = PARENTS) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`forward_kinematics` of a pose that differs from a known one only in the local
+    rotations of ``joints``: the world rotations and positions of ``joints`` and their
+    descendants are recomputed from ``local_rotations`` (..., J, 4), the others are taken from
+    ``world_rotations`` (..., J, 4) and ``positions`` (..., J, 3) (leading dims broadcast, e.g. a
+    base (T, J, ·) against trials (S, T, J, 4)). ``offsets``: (J, 3). Used where many variants of
+    one limb are tried: only the limb's chain is walked."""
+    if 0 in {int(j) for j in joints}:
+        raise ValueError("repose_subtree re-poses limbs, not the root (use forward_kinematics)")
+    local = quat._float(local_rotations)
+    offs = np.asarray(offsets, dtype=local.dtype)
+    if offs.ndim != 2:
+        raise ValueError(f"offsets must have shape (J, 3), got {offs.shape}")
+    par = _check_parents(parents, local.shape[-2])
+    lead = np.broadcast_shapes(local.shape[:-2], np.shape(world_rotations)[:-2], np.shape(positions)[:-2])
+    m = int(np.prod(lead, dtype=np.int64))
+    world = _planes(np.broadcast_to(np.asarray(world_rotations, dtype=local.dtype), lead + local.shape[-2:]), m)
+    pos = _planes(np.broadcast_to(np.asarray(positions, dtype=local.dtype), lead + (local.shape[-2], 3)), m)
+    q = _planes(np.broadcast_to(local, lead + local.shape[-2:]), m)
+    _repose(q, offs[:, :, None], par, world, pos, [j for j in subtree(joints, par) if j > 0])
+    return _rows(world, lead), _rows(pos, lead)
 
 
 def local_from_world(world_rotations, parents: Sequence[int] = PARENTS) -> np.ndarray:

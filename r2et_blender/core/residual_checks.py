@@ -123,6 +123,75 @@ class SkeletonChoice:
         return int((self.scale[:, list(GROUPS).index(group)] > 0).sum())
 
 
+def _distances(pos: np.ndarray, joints=None) -> np.ndarray:
+    """(..., J, C) distances of every joint to ``joints`` (all: (..., J, J)) of (..., J, 3)
+    positions, in their dtype (the rows of :func:`.semantic_inputs.semantic_matrix` before their
+    normalisation)."""
+    other = pos if joints is None else pos[..., list(joints), :]
+    d2 = sum((pos[..., :, None, k] - other[..., None, :, k]) ** 2 for k in range(3))
+    return np.sqrt(d2)
+
+
+class _SemanticTrials:
+    """The semantic loss (:func:`.semantic_inputs.semantic_loss`: Σ_ik (d_ik / r_i − S_ik)², with
+    r_i = Σ_k d_ik) of a pose on the target skeleton against the performer's semantic matrix S,
+    and of trial poses that change one joint group's local rotations.
+
+    Why incremental: a group's rotations move only its descendants C; of the 22 × 22 distances
+    only those to C change, and each row's sum changes by theirs. So a trial costs O(22·|C|) per
+    frame instead of a forward kinematics and a whole matrix: with the rows outside C written as
+    A_i / r_i'² − 2 B_i / r_i' + Σ_k∉C S_ik² (A_i = Σ_k∉C d_ik², B_i = Σ_k∉C d_ik S_ik, fixed for
+    the group's trials) and the rows of C from their new distances. Positions in float32 (the
+    trials decide between shares whose losses differ by at least :data:`MIN_GAIN` of Copy's, far
+    above its rounding), sums in float64."""
+
+    def __init__(self, pos_src: np.ndarray, offsets: np.ndarray, q: np.ndarray):
+        self.s_src = semantic_matrix(np.asarray(pos_src, dtype=np.float32))    # (T, J, J)
+        self.s_sq = (self.s_src ** 2).sum(-1, dtype=np.float64)                 # (T, J)
+        self.offsets = np.asarray(offsets, dtype=np.float32)
+        self.rebase(q)
+
+    def rebase(self, q: np.ndarray) -> None:
+        """The base pose: local rotations (T, J, 4)."""
+        self.q = np.asarray(q, dtype=np.float32)
+        t = len(self.q)
+        self.world, self.pos = kinematics.forward_kinematics(self.q, self.offsets,
+                                                             root_position=np.zeros((t, 3), np.float32))
+        self.dist = _distances(self.pos)                                        # (T, J, J)
+
+    def loss(self) -> np.ndarray:
+        """(T,) the base pose's loss."""
+        r = np.maximum(self.dist.sum(-1, keepdims=True), 1e-12)
+        return ((self.dist / r - self.s_src) ** 2).sum((-1, -2), dtype=np.float64)
+
+    def trials(self, joints: tuple[int, ...], q_joints: np.ndarray) -> np.ndarray:
+        """(S, T) the loss of S trial poses: the base with the local rotations of ``joints``
+        replaced by ``q_joints`` (S, T, len(joints), 4)."""
+        tree = kinematics.subtree(joints)
+        moved = [j for j in tree if skeleton.PARENTS[j] in tree]
+        rest = [j for j in range(skeleton.NUM_JOINTS) if j not in moved]
+        q = np.repeat(self.q[None], len(q_joints), axis=0)
+        q[:, :, list(joints)] = q_joints
+        pos = kinematics.repose_subtree(self.world, self.pos, q, self.offsets, joints)[1]
+        new = _distances(pos, moved)                                            # (S, T, J, C)
+        old = self.dist[:, :, moved]                                            # (T, J, C)
+        s_c = self.s_src[:, :, moved]
+        # rows outside C: the sums over k ∉ C of d², d·S and S² (fixed), the new row sums
+        a = (self.dist ** 2).sum(-1, dtype=np.float64) - (old ** 2).sum(-1, dtype=np.float64)
+        b = (self.dist * self.s_src).sum(-1, dtype=np.float64) - (old * s_c).sum(-1, dtype=np.float64)
+        c = self.s_sq - (s_c ** 2).sum(-1, dtype=np.float64)
+        r = (self.dist.sum(-1, dtype=np.float64) - old.sum(-1, dtype=np.float64)) + new.sum(-1, dtype=np.float64)
+        r = np.maximum(r[..., rest], 1e-12)                                     # (S, T, R)
+        new_r = new[:, :, rest]
+        changed = ((new_r / r[..., None].astype(np.float32) - s_c[:, rest]) ** 2).sum(-1, dtype=np.float64)
+        rows_rest = a[:, rest] / r ** 2 - 2.0 * b[:, rest] / r + c[:, rest] + changed
+        # rows of C: all their distances are new
+        new_t = np.swapaxes(new, -1, -2)                                        # (S, T, C, J)
+        r_c = np.maximum(new_t.sum(-1, keepdims=True), 1e-12)
+        rows_c = ((new_t / r_c - self.s_src[:, moved]) ** 2).sum((-1, -2), dtype=np.float64)
+        return rows_rest.sum(-1) + rows_c
+
+
 def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=None,
                              spread_frames: int = SPREAD_FRAMES) -> tuple[np.ndarray, SkeletonChoice]:
     """The skeleton-aware pose with each group's residual kept only where it lowers the semantic
@@ -137,23 +206,16 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
     if t == 0:
         return q_sem.copy(), SkeletonChoice(scale, np.zeros(0), np.zeros(0))
     zero = np.zeros((t, 3))
-    m_src = semantic_matrix(kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1]).astype(np.float32)
-    # The trials run in float32 (half the memory traffic of float64): they decide between shares
-    # whose losses differ by at least MIN_GAIN of Copy's, far above float32's rounding.
+    pos_src = kinematics.forward_kinematics(q_copy, offsets_src, root_position=zero)[1]
     q_copy32 = q_copy.astype(np.float32)
     res32 = Q.standardize(Q.multiply(Q.inverse(q_copy), q_sem)).astype(np.float32)
-    offsets_tgt32 = np.asarray(offsets_tgt, dtype=np.float32)
 
-    def losses(scales: np.ndarray) -> np.ndarray:
-        """(S, T) the semantic loss of each of S (T, G) group-scale settings, in one batch (one
-        forward kinematics over S·T frames: the trials of a group cost one call, not S)."""
-        n = len(scales)
-        share = _joint_scale(scales.reshape(n * t, -1)).astype(np.float32)[..., None]
-        part = share * np.tile(res32, (n, 1, 1))                # nlerp(1, Δ_s, share), Δ_s with w ≥ 0
-        part[..., 0] += 1.0 - share[..., 0]
-        q = Q.multiply(np.tile(q_copy32, (n, 1, 1)), Q.normalize(part))
-        pos = kinematics.forward_kinematics(q, offsets_tgt32, root_position=np.zeros((n * t, 3), np.float32))[1]
-        return ((semantic_matrix(pos).reshape(n, t, *m_src.shape[1:]) - m_src) ** 2).sum((-1, -2), dtype=np.float64)
+    def posed(joints, share: np.ndarray) -> np.ndarray:
+        """(..., T, len(joints), 4) Copy · nlerp(1, Δ_s, share) of ``joints``, ``share`` (..., T)."""
+        w = share[..., None, None].astype(np.float32)
+        part = w * res32[:, list(joints)]                   # nlerp(1, Δ_s, share), Δ_s with w ≥ 0
+        part[..., 0] += 1.0 - w[..., 0]
+        return Q.multiply(q_copy32[:, list(joints)], Q.normalize(part))
 
     forced = np.zeros((t, len(groups)), dtype=bool)
     if planted is not None:
@@ -162,16 +224,28 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
             forced[:, groups.index(name)] = planted[:, k]
         forced[:, groups.index("root")] = planted.any(axis=-1)
     scale[forced] = 0.0
-    loss_copy = losses(np.zeros((1, t, len(groups))))[0]
-    for g in range(len(groups)):
-        if groups[g] == "root":
-            # the root's residual turns the whole body rigidly, which no joint distance sees: it
-            # never lowers the semantic loss, so the root keeps Copy (no trials needed)
-            scale[:, g] = 0.0
+    trials_of = _SemanticTrials(pos_src, offsets_tgt, q_copy32)
+    loss_copy = trials_of.loss()
+    # the root's residual turns the whole body rigidly, which no joint distance sees: it never
+    # lowers the semantic loss, so the root keeps Copy (no trials needed)
+    scale[:, groups.index("root")] = 0.0
+    base = q_copy32.copy()
+    for g, name in enumerate(groups):        # the undecided groups keep their whole residual
+        if name != "root":
+            joints = list(GROUPS[name])
+            base[:, joints] = posed(joints, np.where(forced[:, g], 0.0, 1.0))
+    trials_of.rebase(base)
+    shares = np.asarray(SCALES)[:, None]
+    for g, name in enumerate(groups):
+        if name == "root":
             continue
-        trials = np.repeat(scale[None], len(SCALES), axis=0)
-        trials[:, :, g] = np.where(forced[None, :, g], 0.0, np.asarray(SCALES)[:, None])
-        trials = losses(trials).T                               # (T, len(SCALES))
+        joints = GROUPS[name]
+        # the base holds this group's whole residual (share 1; 0 where forced, as every trial)
+        trials = np.empty((t, len(SCALES)))
+        trials[:, SCALES.index(1.0)] = trials_of.loss()
+        others = [k for k, s in enumerate(SCALES) if s != 1.0]
+        share = np.where(forced[None, :, g], 0.0, shares[others])                # (S − 1, T)
+        trials[:, others] = trials_of.trials(joints, posed(joints, share)).T
         none = trials[:, SCALES.index(0.0)]
         gain = none - trials.min(axis=-1)
         # the smallest share that keeps KEEP_GAIN of the best gain: move as little as needed
@@ -179,9 +253,12 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
         smallest = np.where(enough, np.asarray(SCALES)[None, :], np.inf).min(axis=-1)
         chosen = np.where(gain > MIN_GAIN * loss_copy, smallest, 0.0)
         scale[:, g] = np.where(forced[:, g], 0.0, chosen)
+        base[:, list(joints)] = posed(joints, scale[:, g])
+        trials_of.rebase(base)
     scale = temporal.ease_scales(scale, spread_frames) if t > 1 else scale
     q = scale_residual(q_copy, q_sem, _joint_scale(scale))
-    return q, SkeletonChoice(scale, loss_copy, losses(scale[None])[0])
+    trials_of.rebase(q)
+    return q, SkeletonChoice(scale, loss_copy, trials_of.loss())
 
 
 def shape_reason(dist_copy, dist_sem, source_dist, planted, spread_frames: int = SPREAD_FRAMES) -> np.ndarray:
@@ -258,7 +335,7 @@ def minimal_shape(geo, q_sem: np.ndarray, q_shape: np.ndarray, spread_frames: in
     ``geo``: the target's :class:`.contact_features.ContactGeometry` (None: unchanged).
     Returns (q_shape, (T, 2) share kept per arm)."""
     from . import contact_features as CF
-    from .contact_guard import ARM_REGIONS, with_arm_scale
+    from .contact_guard import ARM_REGIONS, arm_trials, with_arm_scale
 
     q_sem = np.asarray(q_sem, dtype=np.float64)
     q_shape = np.asarray(q_shape, dtype=np.float64)
@@ -279,15 +356,10 @@ def minimal_shape(geo, q_sem: np.ndarray, q_shape: np.ndarray, spread_frames: in
     open_ = moved[frames].copy()
     kept = np.ones(open_.shape)
     for s in MINIMAL_SCALES:
-        rows = np.flatnonzero(open_.any(axis=-1))
-        if not len(rows):
-            break
-        q_try = with_arm_scale(q_sem[frames[rows]], residual[rows], np.where(open_[rows], s, 1.0))
-        d = CF.region_distances(geo, q_try)[0]
-        ok = np.stack([(d[:, list(r)] >= need[rows][:, list(r)]).all(axis=-1) for r in ARM_REGIONS.values()], axis=-1)
-        accept = open_[rows] & ok
-        kept[rows] = np.where(accept, s, kept[rows])
-        open_[rows] &= ~accept
+        for k, (rows, d) in arm_trials(geo, q_sem[frames], residual, open_, s):
+            ok = (d >= need[rows][:, list(ARM_REGIONS.values())[k]]).all(axis=-1)
+            kept[rows[ok], k] = s
+            open_[rows[ok], k] = False
     share[frames] = kept
     share = 1.0 - temporal.ease_scales(1.0 - share, spread_frames) if t > 1 else share  # never below a frame's need
     return with_arm_scale(q_sem, Q.standardize(Q.multiply(Q.inverse(q_sem), q_shape)), share), share

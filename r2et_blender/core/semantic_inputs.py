@@ -56,10 +56,13 @@ _DESC = descendants()
 
 def semantic_matrix(pos: np.ndarray) -> np.ndarray:
     """(..., J, J) pairwise joint distances of (..., J, 3) positions, each row divided by its sum
-    (in the positions' dtype; square roots of summed squares, much faster than np.linalg.norm on
-    the do-no-harm checks' many trials)."""
-    diff = pos[..., :, None, :] - pos[..., None, :, :]
-    d = np.sqrt(np.einsum("...k,...k->...", diff, diff))
+    (in the positions' dtype; square roots of the summed squared coordinate differences, several
+    times faster than np.linalg.norm on the do-no-harm checks' many trials)."""
+    x, y, z = pos[..., 0], pos[..., 1], pos[..., 2]
+    dx = x[..., :, None] - x[..., None, :]
+    dy = y[..., :, None] - y[..., None, :]
+    dz = z[..., :, None] - z[..., None, :]
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
     return d / np.maximum(d.sum(-1, keepdims=True), 1e-12)
 
 
