@@ -173,3 +173,28 @@ def test_summary_for_the_user():
     scale[10, 1] = 0.0
     assert G.summary(scale) == ("contact guard eased the shape correction: left arm on 3 of 30 frames, "
                                 "right arm on 1 of 30 frames")
+
+
+def test_only_frames_whose_arm_chain_moved_are_measured(broad_geo, monkeypatch):
+    """The guard measures a frame only where the correction moved a joint that moves an arm's
+    regions (a leg's correction does not), and gives the same result as measuring every frame."""
+    t = 10
+    q_sem = pose(t)
+    q_shape = q_sem.copy()
+    q_shape[5:] = pose(5, left_fold=2.5)                                 # buried on frames 5–9
+    q_shape[:, J["LeftUpLeg"]] = Q.from_axis_angle([1.0, 0.0, 0.0], 0.2)   # legs moved everywhere
+    moved = G.moved_arms(broad_geo, q_sem, q_shape)
+    assert moved[5:, 0].all() and not moved[:5].any() and not moved[:, 1].any()
+    assert J["LeftUpLeg"] not in G.arm_chain_joints(broad_geo)[0] and J["LeftForeArm"] in G.arm_chain_joints(broad_geo)[0]
+    measured = []
+    real = CF.region_distances
+
+    def counting(geo, q, regions=None):
+        measured.append(len(q))
+        return real(geo, q, regions)
+
+    monkeypatch.setattr(CF, "region_distances", counting)
+    out, report = G.guard_shape(broad_geo, q_sem, q_shape, spread_frames=0)
+    assert measured[1] == 5 and report.frames_checked == 5                 # [0]: q^γ's distances
+    assert (report.scale[:5] == 1.0).all() and (report.scale[5:, 0] < 1.0).all()
+    assert no_deeper(broad_geo, out, q_sem, "left_arm")

@@ -39,7 +39,7 @@ from . import contact_features as CF
 from . import quaternion as Q
 from . import skeleton, temporal
 
-__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "allowed_depth", "arm_trials", "guard_shape", "summary"]
+__all__ = ["GuardReport", "ARM_REGIONS", "SCALES", "allowed_depth", "arm_chain_joints", "moved_arms", "arm_trials", "guard_shape", "summary"]
 
 ARM_REGIONS: dict[str, tuple[int, ...]] = {
     "left_arm": (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm")),
@@ -97,6 +97,31 @@ def with_arm_scale(q_sem: np.ndarray, residual: np.ndarray, scale: np.ndarray) -
     return Q.normalize(Q.multiply(q_sem, Q.nlerp(ident, residual, s[..., None])))
 
 
+def arm_chain_joints(geo: CF.ContactGeometry) -> list[list[int]]:
+    """Per arm of :data:`ARM_REGIONS`, the joints whose rotations move its regions relative to
+    the body parts: those skinning the regions' sample points and the body parts' joints, with
+    all their ancestors."""
+    out = []
+    for regions in ARM_REGIONS.values():
+        used = set(np.flatnonzero((geo.point_weights[list(regions)] > 0).any(axis=(0, 1))).tolist())
+        used |= set(int(j) for j in geo.part_joints)
+        chain = set()
+        for j in used:
+            while j >= 0 and j not in chain:
+                chain.add(j)
+                j = skeleton.PARENTS[j]
+        out.append(sorted(chain))
+    return out
+
+
+def moved_arms(geo: CF.ContactGeometry, q_a: np.ndarray, q_b: np.ndarray, atol_rad: float = 1e-6) -> np.ndarray:
+    """(T, 2) bool: the frames where poses ``q_a`` and ``q_b`` (T, 22, 4) differ by more than
+    ``atol_rad`` in a joint of :func:`arm_chain_joints` (elsewhere the arm's region distances are
+    the same)."""
+    angle = Q.angle_between(q_a, q_b)                                        # (T, 22)
+    return np.stack([(angle[:, joints] > atol_rad).any(axis=-1) for joints in arm_chain_joints(geo)], axis=-1)
+
+
 def arm_trials(geo: CF.ContactGeometry, q_sem: np.ndarray, residual: np.ndarray, open_: np.ndarray, share: float):
     """Per arm k, the frames ``rows`` where ``open_`` (T, 2) is set and the distances (len(rows),
     2) of the arm's two regions (:data:`ARM_REGIONS`) with its residual scaled to ``share``
@@ -126,9 +151,14 @@ def guard_shape(geo: CF.ContactGeometry | None, q_sem, q_shape, *, dist_sem=None
         return q_shape, GuardReport(scale, 0)
     if dist_sem is None:
         dist_sem = CF.region_distances(geo, q_sem)[0]
-    dist_shape = CF.region_distances(geo, q_shape)[0]
     allowed = allowed_depth(dist_sem, tolerance, rest)                      # (T, 4) per region
-    failing = _failing(dist_shape, allowed)                                 # (T, 2) per arm
+    # an arm whose regions' pose is q^γ's passes: only frames where the correction moved
+    # something that moves the arm's regions are measured
+    failing = np.zeros((t, len(ARM_REGIONS)), dtype=bool)
+    moved = moved_arms(geo, q_sem, q_shape)
+    rows = np.flatnonzero(moved.any(axis=-1))
+    if len(rows):
+        failing[rows] = _failing(CF.region_distances(geo, q_shape[rows])[0], allowed[rows]) & moved[rows]
     frames = np.flatnonzero(failing.any(axis=-1))
     if not len(frames):
         return q_shape, GuardReport(scale, 0)

@@ -52,6 +52,8 @@ decided (arms first: they carry most of a pose's meaning)."""
 SCALES: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25, 0.0)
 MIN_GAIN = 0.02
 """A residual must lower the frame's semantic loss by more than this share of the Copy's."""
+GROUP_MIN_GAIN: dict[str, float] = {}
+"""Groups that need a larger reason than :data:`MIN_GAIN` (share of Copy's loss)."""
 KEEP_GAIN = 0.75
 """Of the scales that lower the loss, the smallest that keeps this share of the best gain."""
 NEAR_BODY_M = 0.0
@@ -251,7 +253,7 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
         # the smallest share that keeps KEEP_GAIN of the best gain: move as little as needed
         enough = none[:, None] - trials >= KEEP_GAIN * gain[:, None] - 1e-15
         smallest = np.where(enough, np.asarray(SCALES)[None, :], np.inf).min(axis=-1)
-        chosen = np.where(gain > MIN_GAIN * loss_copy, smallest, 0.0)
+        chosen = np.where(gain > GROUP_MIN_GAIN.get(name, MIN_GAIN) * loss_copy, smallest, 0.0)
         scale[:, g] = np.where(forced[:, g], 0.0, chosen)
         base[:, list(joints)] = posed(joints, scale[:, g])
         trials_of.rebase(base)
