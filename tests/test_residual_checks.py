@@ -38,12 +38,12 @@ def _waving(t: int = 12) -> np.ndarray:
     return q
 
 
-def _along_torque(q_copy, src, tgt, alpha: float) -> np.ndarray:
-    """q_copy with the left arm's joints turned by −alpha × the semantic loss's gradient (the
-    torque of the semantic inputs): alpha > 0 descends the loss, alpha < 0 climbs it."""
+def _along_torque(q_copy, src, tgt, alpha: float, joints=tuple(LEFT_ARM[:3])) -> np.ndarray:
+    """q_copy with ``joints`` (default: the left arm's) turned by −alpha × the semantic loss's
+    gradient (the torque of the semantic inputs): alpha > 0 descends the loss, alpha < 0 climbs it."""
     torque = semantic_inputs(q_copy, src, tgt)[..., :3] / TORQUE_SCALE
     q = q_copy.copy()
-    for j in LEFT_ARM[:3]:
+    for j in joints:
         step = -alpha * torque[:, j]
         q[:, j] = Q.multiply(q_copy[:, j], Q.from_axis_angle(step, np.linalg.norm(step, axis=-1)))
     return q
@@ -232,3 +232,35 @@ def test_incremental_semantic_trials_equal_the_whole_loss(group):
     q_full[:, :, list(joints)] = q_joints
     pos = kinematics.forward_kinematics(q_full, offsets_tgt, root_position=np.zeros((3, t, 3)))[1]
     np.testing.assert_allclose(trials.trials(joints, q_joints), semantic_loss(pos, pos_src[None]), rtol=1e-4)
+
+
+def test_the_torso_needs_a_larger_reason(monkeypatch):
+    """A torso residual that lowers the semantic loss by more than MIN_GAIN but less than the
+    torso's GROUP_MIN_GAIN keeps the spine, neck and head as Copy has them; the same residual
+    passes the arms' threshold."""
+    q_copy = _waving()
+    l_copy = _loss(q_copy, SRC, TGT)
+    torso = list(RC.GROUPS["torso"])
+
+    z = np.zeros((len(q_copy), 3))
+    pos_src = kinematics.forward_kinematics(q_copy, SRC, root_position=z)[1]
+
+    def best_gain(q_sem):  # (T,) the largest share of Copy's loss any tried share removes
+        share = np.zeros(q_copy.shape[:2])
+        gains = []
+        for s in RC.SCALES:
+            share[:, torso] = s
+            pos = kinematics.forward_kinematics(RC.scale_residual(q_copy, q_sem, share), TGT, root_position=z)[1]
+            gains.append(1.0 - semantic_loss(pos, pos_src) / l_copy)
+        return np.max(gains, axis=0)
+
+    alphas = [a for a in np.geomspace(0.5, 200.0, 24)
+              if 2 * RC.MIN_GAIN < best_gain(_along_torque(q_copy, SRC, TGT, a, torso)).min()
+              and best_gain(_along_torque(q_copy, SRC, TGT, a, torso)).max() < 0.8 * RC.GROUP_MIN_GAIN["torso"]]
+    assert alphas
+    q_sem = _along_torque(q_copy, SRC, TGT, alphas[0], torso)
+    q, choice = RC.select_skeleton_residual(q_copy, q_sem, SRC, TGT)
+    assert choice.frames_kept("torso") == 0
+    np.testing.assert_allclose(q[:, torso], q_copy[:, torso], atol=1e-9)
+    monkeypatch.setattr(RC, "GROUP_MIN_GAIN", {})
+    assert RC.select_skeleton_residual(q_copy, q_sem, SRC, TGT)[1].frames_kept("torso") == len(q_copy)

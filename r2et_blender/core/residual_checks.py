@@ -9,9 +9,10 @@ below the floor. Whether a correction is needed is known on each frame, so it is
   group's residual is scaled by s ∈ :data:`SCALES`, chosen by the semantic loss (the training's
   L_sem: row-normalised joint distances of the performer's pose against the target's,
   :func:`.semantic_inputs.semantic_loss`); a group keeps a residual only where it lowers that
-  loss by more than :data:`MIN_GAIN` of the Copy's (a measured semantic reason), else it keeps
-  Copy. Where a foot of the performer is planted (:func:`planted_feet`), its leg and the root
-  keep Copy, so the foot stays where Copy puts it on the floor.
+  loss by more than :data:`MIN_GAIN` of the Copy's (a measured semantic reason; the torso by
+  more than its :data:`GROUP_MIN_GAIN`), else it keeps Copy. Where a foot of the performer is
+  planted (:func:`planted_feet`), its leg and the root keep Copy, so the foot stays where Copy
+  puts it on the floor.
 - **Shape residual** (q^{γ+φ} = q^γ · Δ_g), per frame and limb: an arm keeps its residual only
   where the arm is near or inside the target's body under Copy or q^γ (:data:`NEAR_BODY_M`), or
   the performer's hand touches its own body; a leg only where its foot is not planted.
@@ -33,7 +34,7 @@ from . import quaternion as Q
 from . import skeleton, temporal
 from .semantic_inputs import semantic_matrix
 
-__all__ = ["GROUPS", "SCALES", "MIN_GAIN", "NEAR_BODY_M", "planted_feet", "select_skeleton_residual",
+__all__ = ["GROUPS", "SCALES", "MIN_GAIN", "GROUP_MIN_GAIN", "NEAR_BODY_M", "planted_feet", "select_skeleton_residual",
            "shape_reason", "scale_residual", "SkeletonChoice", "summary"]
 
 J = skeleton.JOINT_INDEX
@@ -52,8 +53,11 @@ decided (arms first: they carry most of a pose's meaning)."""
 SCALES: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25, 0.0)
 MIN_GAIN = 0.02
 """A residual must lower the frame's semantic loss by more than this share of the Copy's."""
-GROUP_MIN_GAIN: dict[str, float] = {}
-"""Groups that need a larger reason than :data:`MIN_GAIN` (share of Copy's loss)."""
+GROUP_MIN_GAIN: dict[str, float] = {"torso": 0.10}
+"""Groups that need a larger reason than :data:`MIN_GAIN` (share of Copy's loss). The spine, neck
+and head carry a character's attitude (where it looks, how it stands): a small semantic gain
+does not justify turning them away from the performer's, so the torso keeps Copy unless its
+residual lowers the frame's loss by a tenth of Copy's."""
 KEEP_GAIN = 0.75
 """Of the scales that lower the loss, the smallest that keeps this share of the best gain."""
 NEAR_BODY_M = 0.0
