@@ -18,6 +18,7 @@ from ..core import mapping as mapping_mod
 from ..core import rig as rig_mod
 from ..core.errors import MappingError, MotionError, RigError
 from ..core.types import CANONICAL_FROM_BLENDER, Character, Motion, Rig
+from . import action_sampler
 
 MAX_FRAMES = bvh_check.MAX_FRAMES
 """Longest motion read in one go (frames)."""
@@ -234,12 +235,13 @@ def _show(modifiers, on: bool) -> None:
 
 def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
                 frame_range: tuple[float, float] | None = None, extras: bool = True,
-                mapping: mapping_mod.BoneMapping | None = None) -> tuple[Motion, Rig]:
+                mapping: mapping_mod.BoneMapping | None = None, bulk: bool = True) -> tuple[Motion, Rig]:
     """Read a source armature's action as a canonical :class:`Motion` (and its :class:`Rig`).
 
-    The action itself is only evaluated, never modified.
+    The action itself is only evaluated, never modified (``bulk``: see :func:`iter_read_motion`).
     """
-    steps = iter_read_motion(obj, rig, fps=fps, frame_range=frame_range, extras=extras, mapping=mapping)
+    steps = iter_read_motion(obj, rig, fps=fps, frame_range=frame_range, extras=extras, mapping=mapping,
+                             bulk=bulk)
     while True:
         try:
             next(steps)
@@ -249,16 +251,45 @@ def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
 
 def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
                      frame_range: tuple[float, float] | None = None, extras: bool = True,
-                     mapping: mapping_mod.BoneMapping | None = None):
+                     mapping: mapping_mod.BoneMapping | None = None, bulk: bool = True):
     """:func:`read_motion` as a generator: yields ``(frames read, frames)`` every
     :data:`READ_CHUNK` frames and returns ``(Motion, Rig)``. Closing it early leaves the scene as
-    it was (current frame restored)."""
+    it was (current frame restored).
+
+    ``bulk``: where the pose comes from the action's F-curves alone, evaluate them in bulk
+    without changing the frame (:mod:`.action_sampler`); otherwise, or when ``bulk`` is False,
+    sample frame by frame (:func:`frame_set_poses`)."""
     _check_armature(obj, "source")
     start, end = frame_range or action_range(obj)
     scene = bpy.context.scene
     scene_fps = scene.render.fps / scene.render.fps_base
     frames = sample_frames(start, end, scene_fps, fps)
+    t = len(frames)
     bones = ordered_bones(obj)
+    fast = action_sampler.sample(obj, bones, frames) if bulk else None
+    mats, worlds = fast if fast is not None else (yield from frame_set_poses(obj, bones, frames))
+    _check_finite(obj, bones, frames, mats, worlds)
+    if rig is None:
+        # A rest pose that is no standing humanoid (BVH straight-line rests): the frame of the
+        # action closest to standing defines the T-pose (up to 64 frames evenly spaced are tried).
+        pick = np.unique(np.linspace(0, t - 1, min(t, 64)).round().astype(int))
+        rig = _read_rig_with_reference(obj, bones, mapping, mats[pick], worlds[pick], frames[pick])
+    else:
+        order_map = {b.name: i for i, b in enumerate(ordered_bones(obj))}
+        sel = [order_map[n] for n in rig.bone_names]
+        mats = mats[:, sel]
+    rots, heads = rig_mod.world_pose(worlds, mats)
+    action = obj.animation_data.action
+    motion = rig_mod.motion_from_pose(rig, rots, heads, fps=fps or scene_fps, name=action.name,
+                                      frame_start=start, extras=extras)
+    return motion, rig
+
+
+def frame_set_poses(obj, bones: list, frames: np.ndarray):
+    """(T, B, 4, 4) pose matrices of ``bones`` and (T, 4, 4) canonical worlds at scene
+    ``frames``, sampled by changing the scene frame (a generator: yields ``(frames read,
+    frames)`` every :data:`READ_CHUNK` frames; the current frame is restored, also when closed)."""
+    scene = bpy.context.scene
     order = _pose_index(obj, bones)
     t = len(frames)
     # Raw float32 buffers, filled by foreach_get per frame and converted once at the end
@@ -284,21 +315,7 @@ def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
         scene.frame_set(current[0], subframe=current[1])
     mats = raw.reshape(t, -1, 4, 4).transpose(0, 1, 3, 2)[:, order].astype(np.float64)
     worlds = CANONICAL_FROM_BLENDER @ raw_world.reshape(t, 4, 4).transpose(0, 2, 1).astype(np.float64)
-    _check_finite(obj, bones, frames, mats, worlds)
-    if rig is None:
-        # A rest pose that is no standing humanoid (BVH straight-line rests): the frame of the
-        # action closest to standing defines the T-pose (up to 64 frames evenly spaced are tried).
-        pick = np.unique(np.linspace(0, t - 1, min(t, 64)).round().astype(int))
-        rig = _read_rig_with_reference(obj, bones, mapping, mats[pick], worlds[pick], frames[pick])
-    else:
-        order_map = {b.name: i for i, b in enumerate(ordered_bones(obj))}
-        sel = [order_map[n] for n in rig.bone_names]
-        mats = mats[:, sel]
-    rots, heads = rig_mod.world_pose(worlds, mats)
-    action = obj.animation_data.action
-    motion = rig_mod.motion_from_pose(rig, rots, heads, fps=fps or scene_fps, name=action.name,
-                                      frame_start=start, extras=extras)
-    return motion, rig
+    return mats, worlds
 
 
 def _read_rig_with_reference(obj, bones, mapping, mats, worlds, frames) -> Rig:

@@ -1,0 +1,192 @@
+"""Sampling a source armature's action without changing the scene frame.
+
+Where the armature's pose comes from its active action's F-curves alone, the scene reader
+reads the keyframes in bulk (``foreach_get``), evaluates them with
+:mod:`..core.fcurve_eval` and poses the bones with :mod:`..core.bone_pose`: a few milliseconds
+for a thousand frames, where ``frame_set`` re-evaluates the dependency graph once per frame.
+:func:`problem` names whatever this cannot reproduce (constraints, drivers, NLA, an unusual
+interpolation or F-curve modifier, object animation under an animated parent, ...); the scene
+reader then samples with ``frame_set`` as before. Nothing in the scene is changed.
+"""
+from __future__ import annotations
+
+import re
+
+import bpy
+import numpy as np
+from bpy_extras import anim_utils
+
+from ..core import bone_pose
+from ..core import fcurve_eval
+from ..core.types import CANONICAL_FROM_BLENDER
+
+_TRANSFORMS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
+_BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(' + "|".join(_TRANSFORMS) + r")$")
+_OBJECT_PATH = re.compile(r"^(" + "|".join(_TRANSFORMS) + r")$")
+_CUSTOM_PROPERTY = re.compile(r'^(pose\.bones\["(?:[^"\\]|\\.)*"\])?\["(?:[^"\\]|\\.)*"\]$')
+"""Custom properties move nothing by themselves (only through drivers or constraints, which
+send the read to ``frame_set`` anyway)."""
+
+
+def _unescape(name: str) -> str:
+    return re.sub(r"\\(.)", r"\1", name)
+
+
+def _rotation_path(mode: str) -> str:
+    return {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
+
+
+def _animated(idb) -> bool:
+    ad = getattr(idb, "animation_data", None)
+    return ad is not None and (ad.action is not None or len(ad.drivers) > 0 or len(ad.nla_tracks) > 0)
+
+
+def _constrained(obj) -> bool:
+    return any(c.enabled and c.influence > 0 for c in obj.constraints)
+
+
+def _channelbag(obj):
+    ad = obj.animation_data
+    return anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+
+
+def problem(obj) -> str | None:
+    """Why ``obj``'s pose cannot be sampled from its action's F-curves alone (None: it can)."""
+    ad = obj.animation_data
+    if ad is None or ad.action is None:
+        return "no action"
+    if ad.action_slot is None:
+        return "the action has no slot for the object"
+    if len(ad.drivers):
+        return "drivers"
+    if _animated(obj.data):
+        return "the armature data is animated"
+    if len(ad.nla_tracks) or ad.use_tweak_mode:
+        return "NLA tracks"
+    if ad.action_influence != 1.0 or ad.action_blend_type != "REPLACE" or ad.action_extrapolation != "HOLD":
+        return "the action's influence, blending or extrapolation"
+    action = ad.action
+    if action.use_cyclic:
+        return "a cyclic action"
+    if len(action.layers) > 1 or any(len(layer.strips) > 1 for layer in action.layers):
+        return "several action layers or strips"
+    scene = bpy.context.scene
+    if scene.render.frame_map_old != scene.render.frame_map_new:
+        return "the scene's time remapping"
+    if obj.data.pose_position != "POSE":
+        return "the armature shows its rest position"
+    if _constrained(obj) or any(_constrained(pb) for pb in obj.pose.bones):
+        return "constraints"
+    for b in obj.data.bones:
+        if not b.use_inherit_rotation or b.inherit_scale != "FULL" or not b.use_local_location \
+                or b.use_relative_parent:
+            return f"bone '{b.name}' has a non-default inheritance"
+    parent = obj.parent
+    while parent is not None:
+        if _animated(parent) or _constrained(parent) or (parent.type == "ARMATURE" and _animated(parent.data)):
+            return f"the parent '{parent.name}' moves"
+        parent = parent.parent
+    bag = _channelbag(obj)
+    object_animated = False
+    for fc in (bag.fcurves if bag is not None else ()):
+        path = fc.data_path
+        if _CUSTOM_PROPERTY.match(path) or len(fc.keyframe_points) == 0:
+            continue
+        if not (_BONE_PATH.match(path) or _OBJECT_PATH.match(path)):
+            return f"an F-curve animates '{path}'"
+        object_animated |= bool(_OBJECT_PATH.match(path))
+        if fc.mute or (fc.group is not None and fc.group.mute):
+            return f"the F-curve '{path}' is muted"
+        if len(fc.modifiers):
+            return f"the F-curve '{path}' has modifiers"
+        if fc.extrapolation != "CONSTANT":
+            return f"the F-curve '{path}' extrapolates linearly"
+        n = len(fc.keyframe_points)
+        ipo = np.empty(n, dtype=np.int32)
+        fc.keyframe_points.foreach_get("interpolation", ipo)
+        if not fcurve_eval.supported(ipo):
+            return f"the F-curve '{path}' uses an interpolation other than constant, linear or bezier"
+    if object_animated:
+        delta = (tuple(obj.delta_location), tuple(obj.delta_rotation_euler), tuple(obj.delta_rotation_quaternion),
+                 tuple(obj.delta_scale))
+        if delta != ((0.0,) * 3, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (1.0,) * 3):
+            return "the object's animated transform has delta transforms"
+        if abs(np.linalg.det(np.array(obj.matrix_basis))) < 1e-12:
+            return "the object's transform is singular"
+    return None
+
+
+def _curves(bag, times: np.ndarray) -> dict[tuple[str | None, str, int], np.ndarray]:
+    """Every transform F-curve, evaluated at ``times``: {(bone or None, property, index): (T,)}."""
+    keys, counts, cos, ipos, lefts, rights = [], [], [], [], [], []
+    for fc in bag.fcurves:
+        m = _BONE_PATH.match(fc.data_path)
+        o = None if m else _OBJECT_PATH.match(fc.data_path)
+        n = len(fc.keyframe_points)
+        if not (m or o) or n == 0:
+            continue
+        keys.append((_unescape(m.group(1)), m.group(2), fc.array_index) if m else (None, o.group(1), fc.array_index))
+        kp = fc.keyframe_points
+        co, ipo = np.empty(2 * n, dtype=np.float32), np.empty(n, dtype=np.int32)
+        kp.foreach_get("co", co)
+        kp.foreach_get("interpolation", ipo)
+        left = right = np.zeros(2 * n, dtype=np.float32)
+        if np.any(ipo[:-1] == fcurve_eval.BEZIER):
+            left, right = np.empty(2 * n, dtype=np.float32), np.empty(2 * n, dtype=np.float32)
+            kp.foreach_get("handle_left", left)
+            kp.foreach_get("handle_right", right)
+        counts.append(n)
+        cos.append(co)
+        ipos.append(ipo)
+        lefts.append(left)
+        rights.append(right)
+    if not keys:
+        return {}
+    values = fcurve_eval.evaluate(np.array(counts), np.concatenate(cos), times, np.concatenate(ipos),
+                                  np.concatenate(lefts), np.concatenate(rights))
+    return dict(zip(keys, values))
+
+
+def _channels(owner, curves: dict, bone: str | None, t: int, mode: str):
+    """(T, 3) location, (T, 4) rotation (in ``mode``), (T, 3) scale of a pose bone or object:
+    its current values where no F-curve animates them."""
+    rot_path = _rotation_path(mode)
+    current = {"location": list(owner.location), "scale": list(owner.scale),
+               rot_path: list(getattr(owner, rot_path)) + [0.0] * (rot_path == "rotation_euler")}
+    out = {}
+    for prop, values in current.items():
+        arr = np.tile(np.asarray(values, dtype=np.float64), (t, 1))
+        for i in range(arr.shape[1]):
+            if (bone, prop, i) in curves:
+                arr[:, i] = curves[(bone, prop, i)]
+        out[prop] = arr
+    return out["location"], out[rot_path], out["scale"]
+
+
+def sample(obj, bones: list, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(T, B, 4, 4) armature-space pose matrices of ``bones`` (parents first) and (T, 4, 4)
+    canonical world matrices at scene ``frames``, or None where :func:`problem` finds a reason
+    to leave it to ``frame_set``."""
+    if problem(obj) is not None:
+        return None
+    times = np.asarray(frames, dtype=np.float64)
+    t = len(times)
+    bag = _channelbag(obj)
+    curves = _curves(bag, times) if bag is not None else {}
+    index = {b.name: i for i, b in enumerate(bones)}
+    parents = [index[b.parent.name] if b.parent else -1 for b in bones]
+    rest = np.array([np.array(b.matrix_local, dtype=np.float64) for b in bones])
+    pbs = [obj.pose.bones[b.name] for b in bones]
+    modes = [pb.rotation_mode for pb in pbs]
+    loc, rot, scale = (np.stack(a, axis=1) for a in zip(*(
+        _channels(pb, curves, pb.name, t, mode) for pb, mode in zip(pbs, modes))))
+    mats = bone_pose.pose_matrices(rest, parents, [b.use_connect for b in bones], loc, rot, scale, modes)
+    world = np.array(obj.matrix_world, dtype=np.float64)
+    if any(key[0] is None for key in curves):  # the object itself is animated
+        basis = np.array(obj.matrix_basis, dtype=np.float64)
+        above = world @ np.linalg.inv(basis)  # parent · parent inverse: static (see problem)
+        o_loc, o_rot, o_scale = _channels(obj, curves, None, t, obj.rotation_mode)
+        worlds = above @ bone_pose.channel_matrices(o_loc, o_rot, o_scale, obj.rotation_mode)
+    else:
+        worlds = np.broadcast_to(world, (t, 4, 4))
+    return mats, CANONICAL_FROM_BLENDER @ worlds
