@@ -52,6 +52,12 @@ def _channelbag(obj):
 
 def problem(obj) -> str | None:
     """Why ``obj``'s pose cannot be sampled from its action's F-curves alone (None: it can)."""
+    found = _check(obj)
+    return found if isinstance(found, str) else None
+
+
+def _check(obj):
+    """:func:`problem`'s reason, or else the keys read by :func:`_read_curves`."""
     ad = obj.animation_data
     if ad is None or ad.action is None:
         return "no action"
@@ -87,59 +93,69 @@ def problem(obj) -> str | None:
             return f"the parent '{parent.name}' moves"
         parent = parent.parent
     bag = _channelbag(obj)
-    object_animated = False
-    for fc in (bag.fcurves if bag is not None else ()):
-        path = fc.data_path
-        if _CUSTOM_PROPERTY.match(path) or len(fc.keyframe_points) == 0:
-            continue
-        if not (_BONE_PATH.match(path) or _OBJECT_PATH.match(path)):
-            return f"an F-curve animates '{path}'"
-        object_animated |= bool(_OBJECT_PATH.match(path))
-        if fc.mute or (fc.group is not None and fc.group.mute):
-            return f"the F-curve '{path}' is muted"
-        if len(fc.modifiers):
-            return f"the F-curve '{path}' has modifiers"
-        if fc.extrapolation != "CONSTANT":
-            return f"the F-curve '{path}' extrapolates linearly"
-        n = len(fc.keyframe_points)
-        ipo = np.empty(n, dtype=np.int32)
-        fc.keyframe_points.foreach_get("interpolation", ipo)
-        if not fcurve_eval.supported(ipo):
-            return f"the F-curve '{path}' uses an interpolation other than constant, linear or bezier"
-    if object_animated:
+    curves = _read_curves(bag)
+    if isinstance(curves, str):
+        return curves
+    if any(key[0] is None for key in curves[0]):  # the object itself is animated
         delta = (tuple(obj.delta_location), tuple(obj.delta_rotation_euler), tuple(obj.delta_rotation_quaternion),
                  tuple(obj.delta_scale))
         if delta != ((0.0,) * 3, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (1.0,) * 3):
             return "the object's animated transform has delta transforms"
         if abs(np.linalg.det(np.array(obj.matrix_basis))) < 1e-12:
             return "the object's transform is singular"
-    return None
+    return curves
 
 
-def _curves(bag, times: np.ndarray) -> dict[tuple[str | None, str, int], np.ndarray]:
-    """Every transform F-curve, evaluated at ``times``: {(bone or None, property, index): (T,)}."""
+def _read_curves(bag):
+    """The transform F-curves' keys, ``(keys, counts, co, interpolation, left, right)`` for
+    :func:`..core.fcurve_eval.evaluate` (keys: (bone or None, property, index) per curve), or
+    the reason they cannot be evaluated here."""
+    fcurves = bag.fcurves if bag is not None else ()
+    if any(g.mute for g in (bag.groups if bag is not None else ())):
+        return "a muted channel group"
+    flags = np.zeros((3, len(fcurves)), dtype=np.int32)  # mute, array index, extrapolation (0: constant)
+    if len(fcurves):
+        for row, prop in enumerate(("mute", "array_index", "extrapolation")):
+            fcurves.foreach_get(prop, flags[row])
     keys, counts, cos, ipos, lefts, rights = [], [], [], [], [], []
-    for fc in bag.fcurves:
-        m = _BONE_PATH.match(fc.data_path)
-        o = None if m else _OBJECT_PATH.match(fc.data_path)
-        n = len(fc.keyframe_points)
-        if not (m or o) or n == 0:
-            continue
-        keys.append((_unescape(m.group(1)), m.group(2), fc.array_index) if m else (None, o.group(1), fc.array_index))
+    for fc, (mute, index, extrapolation) in zip(fcurves, flags.T):
+        path = fc.data_path
         kp = fc.keyframe_points
+        n = len(kp)
+        if n == 0 or _CUSTOM_PROPERTY.match(path):
+            continue
+        m = _BONE_PATH.match(path)
+        o = None if m else _OBJECT_PATH.match(path)
+        if not (m or o):
+            return f"an F-curve animates '{path}'"
+        if mute:
+            return f"the F-curve '{path}' is muted"
+        if extrapolation:
+            return f"the F-curve '{path}' extrapolates linearly"
+        if len(fc.modifiers):
+            return f"the F-curve '{path}' has modifiers"
         co, ipo = np.empty(2 * n, dtype=np.float32), np.empty(n, dtype=np.int32)
-        kp.foreach_get("co", co)
         kp.foreach_get("interpolation", ipo)
-        left = right = np.zeros(2 * n, dtype=np.float32)
-        if np.any(ipo[:-1] == fcurve_eval.BEZIER):
+        kp.foreach_get("co", co)
+        left = right = co  # unused unless a segment is bezier
+        if (ipo[:-1] == fcurve_eval.BEZIER).any():
             left, right = np.empty(2 * n, dtype=np.float32), np.empty(2 * n, dtype=np.float32)
             kp.foreach_get("handle_left", left)
             kp.foreach_get("handle_right", right)
+        keys.append((_unescape(m.group(1)), m.group(2), int(index)) if m else (None, o.group(1), int(index)))
         counts.append(n)
         cos.append(co)
         ipos.append(ipo)
         lefts.append(left)
         rights.append(right)
+    if keys and not fcurve_eval.supported(np.concatenate(ipos), np.array(counts)):
+        return "an F-curve uses an interpolation other than constant, linear or bezier"
+    return keys, counts, cos, ipos, lefts, rights
+
+
+def _evaluate(curves, times: np.ndarray) -> dict[tuple[str | None, str, int], np.ndarray]:
+    """The curves of :func:`_read_curves` at ``times``: {(bone or None, property, index): (T,)}."""
+    keys, counts, cos, ipos, lefts, rights = curves
     if not keys:
         return {}
     values = fcurve_eval.evaluate(np.array(counts), np.concatenate(cos), times, np.concatenate(ipos),
@@ -167,12 +183,12 @@ def sample(obj, bones: list, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """(T, B, 4, 4) armature-space pose matrices of ``bones`` (parents first) and (T, 4, 4)
     canonical world matrices at scene ``frames``, or None where :func:`problem` finds a reason
     to leave it to ``frame_set``."""
-    if problem(obj) is not None:
+    found = _check(obj)
+    if isinstance(found, str):
         return None
     times = np.asarray(frames, dtype=np.float64)
     t = len(times)
-    bag = _channelbag(obj)
-    curves = _curves(bag, times) if bag is not None else {}
+    curves = _evaluate(found, times)
     index = {b.name: i for i, b in enumerate(bones)}
     parents = [index[b.parent.name] if b.parent else -1 for b in bones]
     rest = np.array([np.array(b.matrix_local, dtype=np.float64) for b in bones])
@@ -181,6 +197,7 @@ def sample(obj, bones: list, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray
     loc, rot, scale = (np.stack(a, axis=1) for a in zip(*(
         _channels(pb, curves, pb.name, t, mode) for pb, mode in zip(pbs, modes))))
     mats = bone_pose.pose_matrices(rest, parents, [b.use_connect for b in bones], loc, rot, scale, modes)
+    bpy.context.view_layer.update()  # matrix_world in step with the current transform (as frame_set has it)
     world = np.array(obj.matrix_world, dtype=np.float64)
     if any(key[0] is None for key in curves):  # the object itself is animated
         basis = np.array(obj.matrix_basis, dtype=np.float64)

@@ -155,8 +155,11 @@ def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float |
     motion, source_rig = yield from progress_mod.stage("read", scene_reader.iter_read_motion(
         source_obj, fps=fps, extras=copy_extras, mapping=source_mapping))
     yield Progress("read", motion.num_frames, motion.num_frames)
-    if scene_reader.skinned_meshes(source_obj) and source_rig.reference == "rest":
-        try:  # the performer's body, when it has one (R²ET reads its shape)
+    # The performer's body, when it has one: R²ET reads its shape and the readout its contacts;
+    # Copy alone has no use for it (reading skin weights is most of reading a body).
+    wants_source_body = readout or method_obj.name != "copy"
+    if wants_source_body and scene_reader.skinned_meshes(source_obj) and source_rig.reference == "rest":
+        try:
             motion.source = scene_reader.read_character(source_obj, rig=source_rig)
         except R2ETError:
             motion.source = None

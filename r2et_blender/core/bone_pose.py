@@ -56,18 +56,23 @@ def pose_matrices(rest: np.ndarray, parents, connected, location: np.ndarray, ro
     (T, B, 4); ``modes``: (B,) rotation modes.
     """
     rest = np.asarray(rest, dtype=np.float64)
-    location = np.where(np.asarray(connected, dtype=bool)[None, :, None], 0.0, location)
-    t, nb = location.shape[:2]
-    channel = np.empty((t, nb, 4, 4))
+    connected = np.asarray(connected, dtype=bool)
+    t, nb = np.shape(location)[:2]
+    # Bone-major (B, T, ...) so that each bone's frames are contiguous for the matrix products.
+    location = np.array(np.swapaxes(location, 0, 1), dtype=np.float64)
+    location[connected] = 0.0  # a connected bone ignores its location
+    rotation, scale = np.swapaxes(rotation, 0, 1), np.swapaxes(scale, 0, 1)
+    channel = np.empty((nb, t, 4, 4))
     modes = np.asarray(modes)
     for mode in set(modes.tolist()):  # one batch per rotation mode
         sel = np.flatnonzero(modes == mode)
-        channel[:, sel] = channel_matrices(location[:, sel], rotation[:, sel], scale[:, sel], mode)
+        channel[sel] = channel_matrices(location[sel], rotation[sel], scale[sel], mode)
     pose = np.empty_like(channel)
     for b, p in enumerate(parents):
         if p >= b:
             raise ValueError("bones must be listed parents first")
-        offset = rest[b] if p < 0 else np.linalg.solve(rest[p], rest[b])  # rest[p]⁻¹ · rest[b]
-        local = offset @ channel[:, b]
-        pose[:, b] = local if p < 0 else pose[:, p] @ local
-    return pose
+        if p < 0:
+            pose[b] = rest[b] @ channel[b]
+        else:  # pose[p] · (rest[p]⁻¹ · rest[b]) · channel[b]
+            pose[b] = (pose[p] @ np.linalg.solve(rest[p], rest[b])) @ channel[b]
+    return np.swapaxes(pose, 0, 1)

@@ -23,15 +23,20 @@ import numpy as np
 CONSTANT, LINEAR, BEZIER = 0, 1, 2
 """Indices of Blender's keyframe ``interpolation`` enum that :func:`evaluate` handles."""
 
-EXACT_FRAMES = 0.01
-"""A time this close to a key (frames) takes the key's value (Blender's binary-search threshold)."""
+EXACT_FRAMES = 1e-4
+"""A time this close to a key (frames) takes the key's value (the threshold of the binary search in Blender's
+keyframe evaluation)."""
 
 
-def supported(interpolation: np.ndarray) -> bool:
-    """Whether every segment (each key but the last, whose interpolation is unused) is one that
-    :func:`evaluate` handles."""
-    seg = np.asarray(interpolation)[:-1]
-    return bool(np.all((seg == CONSTANT) | (seg == LINEAR) | (seg == BEZIER)))
+def supported(interpolation: np.ndarray, counts: np.ndarray | None = None) -> bool:
+    """Whether every segment (each key but a curve's last, whose interpolation is unused) is one
+    that :func:`evaluate` handles; ``counts``: keys per curve of the concatenated
+    ``interpolation`` (default: one curve)."""
+    ipo = np.asarray(interpolation)
+    counts = np.array([len(ipo)]) if counts is None else np.asarray(counts)
+    seg = np.ones(len(ipo), dtype=bool)
+    seg[np.cumsum(counts)[counts > 0] - 1] = False
+    return bool(np.all(((ipo == CONSTANT) | (ipo == LINEAR) | (ipo == BEZIER)) | ~seg))
 
 
 def evaluate(counts: np.ndarray, co: np.ndarray, times: np.ndarray, interpolation: np.ndarray | None = None,
