@@ -281,31 +281,44 @@ def pose_from_result(rig: Rig, rotations: np.ndarray, root_positions: np.ndarray
     world22, _ = kinematics.forward_kinematics(rotations, np.zeros((S.NUM_JOINTS, 3)))
     t = rotations.shape[0]
     nb = len(rig.bone_names)
-    rr = rig.rest_rotations
-    d = rig.alignment
-    pose = np.empty((t, nb, 4))
-    written = np.zeros(nb, dtype=bool)
+    parents = np.asarray(rig.parents)
+    rr, d = rig.rest_rotations, rig.alignment
+    rr_inv = Q.inverse(rr)
     joint_of = {int(b): j for j, b in enumerate(rig.joint_bones) if b >= 0}
+    keys = [normalize_name(n) for n in rig.bone_names]
+    # Per bone, how its world orientation follows (constant factors folded once):
+    # a mapped joint: W_j · (D · R_rest); an extra bone: W_parent · (R_rest,p⁻¹ D_p⁻¹) · E · (D · R_rest);
+    # any other bone keeps its rest pose relative to its parent: W_parent · (R_rest,p⁻¹ · R_rest).
+    joint_const = Q.multiply(d, rr)
+    up_const = Q.multiply(rr_inv, Q.inverse(d))  # bone's world → its G (T-pose relative)
+    child_const = Q.multiply(rr_inv[np.maximum(parents, 0)], rr)
+    kind = np.array([0 if b in joint_of else 1 if parents[b] >= 0 and keys[b] in extra_rotations
+                     else 2 if parents[b] >= 0 else 3 for b in range(nb)])
+    depth = np.zeros(nb, dtype=np.int64)
     for b in range(nb):
-        p = rig.parents[b]
-        if b in joint_of:
-            pose[:, b] = Q.multiply(Q.multiply(world22[:, joint_of[b]], d[b]), rr[b])
-            written[b] = True
-            continue
-        key = normalize_name(rig.bone_names[b])
-        if p >= 0 and key in extra_rotations:
-            gp = Q.multiply(Q.multiply(pose[:, p], Q.inverse(rr[p])), Q.inverse(d[p]))
-            pose[:, b] = Q.multiply(Q.multiply(Q.multiply(gp, extra_rotations[key]), d[b]), rr[b])
-            written[b] = True
-        elif p >= 0:
-            pose[:, b] = Q.multiply(Q.multiply(pose[:, p], Q.inverse(rr[p])), rr[b])
-        else:
-            pose[:, b] = rr[b]
-    basis = np.empty_like(pose)
-    for b in range(nb):
-        p = rig.parents[b]
-        rel = Q.inverse(rr[b]) if p < 0 else Q.multiply(Q.multiply(Q.inverse(rr[b]), rr[p]), Q.inverse(pose[:, p]))
-        basis[:, b] = Q.multiply(rel, pose[:, b])
+        depth[b] = depth[parents[b]] + 1 if parents[b] >= 0 else 0
+    pose = np.empty((t, nb, 4))
+    written = kind <= 1
+    for level in range(int(depth.max()) + 1 if nb else 0):  # parents before children, a level at a time
+        at = depth == level
+        js = np.flatnonzero(at & (kind == 0))
+        if js.size:
+            pose[:, js] = Q.multiply(world22[:, [joint_of[int(b)] for b in js]], joint_const[js])
+        es = np.flatnonzero(at & (kind == 1))
+        if es.size:
+            gp = Q.multiply(pose[:, parents[es]], up_const[parents[es]])
+            extra = np.stack([extra_rotations[keys[b]] for b in es], axis=1)
+            pose[:, es] = Q.multiply(Q.multiply(gp, extra), joint_const[es])
+        cs = np.flatnonzero(at & (kind == 2))
+        if cs.size:
+            pose[:, cs] = Q.multiply(pose[:, parents[cs]], child_const[cs])
+        roots = np.flatnonzero(at & (kind == 3))
+        pose[:, roots] = rr[roots]
+    # Local rotations: R_rest⁻¹ · R_rest,p · W_p⁻¹ · W (a root: R_rest⁻¹ · W).
+    has_parent = parents >= 0
+    rel_const = np.where(has_parent[:, None], Q.multiply(rr_inv, rr[np.maximum(parents, 0)]), rr_inv)
+    parent_inv = np.where(has_parent[None, :, None], Q.inverse(pose[:, np.maximum(parents, 0)]), Q.identity(()))
+    basis = Q.multiply(Q.multiply(rel_const, parent_inv), pose)
     hips = rig.joint_bones[0]
     mover = root_motion_bone(rig)
     arm_from_world = np.linalg.inv(rig.world_from_armature)
