@@ -86,10 +86,14 @@ def forward_kinematics(local_rotations, offsets, parents: Sequence[int] = PARENT
     pos = np.empty(lead + (num_joints, 3), dtype=dtype)
     world[..., 0, :] = local[..., 0, :]
     pos[..., 0, :] = root
+    depth = np.zeros(num_joints, dtype=np.int64)
     for j in range(1, num_joints):
-        p = par[j]
-        world[..., j, :] = quat.multiply(world[..., p, :], local[..., j, :])
-        pos[..., j, :] = pos[..., p, :] + quat.rotate(world[..., p, :], offs[..., j, :])
+        depth[j] = depth[par[j]] + 1
+    for level in range(1, int(depth.max()) + 1 if num_joints else 0):  # all joints of a depth at once
+        js = np.flatnonzero(depth == level)
+        p = par[js]
+        world[..., js, :] = quat.multiply(world[..., p, :], local[..., js, :])
+        pos[..., js, :] = pos[..., p, :] + quat.rotate(world[..., p, :], offs[..., js, :])
     return world, pos
 
 
