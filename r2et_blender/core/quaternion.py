@@ -173,11 +173,19 @@ def rotate(q, v) -> np.ndarray:
     q, v = _floats(q, v)
     _check_shape(q, 4, "q")
     _check_shape(v, 3, "v")
-    w = q[..., :1]
-    u = q[..., 1:]
-    n2 = np.maximum(w * w + _dot(u, u), _tiny(q.dtype))
-    # q v q* = (w² - u·u) v + 2 (u·v) u + 2 w (u × v)
-    return ((w * w - _dot(u, u)) * v + 2 * _dot(u, v) * u + 2 * w * np.cross(u, v)) / n2
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    uu = x * x + y * y + z * z
+    n2 = np.maximum(w * w + uu, _tiny(q.dtype))
+    # q v q* = (w² - u·u) v + 2 (u·v) u + 2 w (u × v), by components (no cross/sum calls)
+    a = (w * w - uu) / n2
+    b = 2 * (x * vx + y * vy + z * vz) / n2
+    c = 2 * w / n2
+    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,), dtype=np.result_type(q, v))
+    out[..., 0] = a * vx + b * x + c * (y * vz - z * vy)
+    out[..., 1] = a * vy + b * y + c * (z * vx - x * vz)
+    out[..., 2] = a * vz + b * z + c * (x * vy - y * vx)
+    return out
 
 
 # ----------------------------------------------------------------------------- matrices
