@@ -128,3 +128,13 @@ def test_float32_kept():
     rng = np.random.default_rng(3)
     world, pos = forward_kinematics(random_rotations(rng).astype(np.float32), random_offsets(rng).astype(np.float32))
     assert world.dtype == np.float32 and pos.dtype == np.float32
+
+
+def test_world_from_local_is_forward_kinematics_rotations_and_inverts_local_from_world():
+    from r2et_blender.core.kinematics import world_from_local
+
+    rng = np.random.default_rng(5)
+    local = Q.normalize(rng.normal(size=(7, NUM_JOINTS, 4)))
+    world = world_from_local(local)
+    np.testing.assert_allclose(world, forward_kinematics(local, rng.normal(size=(NUM_JOINTS, 3)))[0], atol=1e-12)
+    np.testing.assert_allclose(Q.standardize(local_from_world(world)), Q.standardize(local), atol=1e-12)

@@ -21,7 +21,7 @@ import numpy as np
 from . import quaternion as quat
 from .skeleton import PARENTS
 
-__all__ = ["forward_kinematics", "local_from_world", "rest_positions"]
+__all__ = ["forward_kinematics", "world_from_local", "local_from_world", "rest_positions"]
 
 
 def _check_parents(parents: Sequence[int], num_joints: int) -> np.ndarray:
@@ -86,15 +86,32 @@ def forward_kinematics(local_rotations, offsets, parents: Sequence[int] = PARENT
     pos = np.empty(lead + (num_joints, 3), dtype=dtype)
     world[..., 0, :] = local[..., 0, :]
     pos[..., 0, :] = root
-    depth = np.zeros(num_joints, dtype=np.int64)
-    for j in range(1, num_joints):
-        depth[j] = depth[par[j]] + 1
-    for level in range(1, int(depth.max()) + 1 if num_joints else 0):  # all joints of a depth at once
-        js = np.flatnonzero(depth == level)
+    for js in _levels(par):  # all joints of a depth at once
         p = par[js]
         world[..., js, :] = quat.multiply(world[..., p, :], local[..., js, :])
         pos[..., js, :] = pos[..., p, :] + quat.rotate(world[..., p, :], offs[..., js, :])
     return world, pos
+
+
+def _levels(par: np.ndarray) -> list[np.ndarray]:
+    """Joints other than the root grouped by depth (parents' groups first)."""
+    depth = np.zeros(len(par), dtype=np.int64)
+    for j in range(1, len(par)):
+        depth[j] = depth[par[j]] + 1
+    return [np.flatnonzero(depth == level) for level in range(1, int(depth.max()) + 1)]
+
+
+def world_from_local(local_rotations, parents: Sequence[int] = PARENTS) -> np.ndarray:
+    """World rotations ``(..., J, 4)`` of local rotations ``(..., J, 4)``: the rotation part of
+    :func:`forward_kinematics` alone (no positions), the inverse of :func:`local_from_world`."""
+    local = quat._float(local_rotations)
+    if local.ndim < 2 or local.shape[-1] != 4:
+        raise ValueError(f"local_rotations must have shape (..., J, 4), got {local.shape}")
+    par = _check_parents(parents, local.shape[-2])
+    world = local.copy()
+    for js in _levels(par):
+        world[..., js, :] = quat.multiply(world[..., par[js], :], local[..., js, :])
+    return world
 
 
 def local_from_world(world_rotations, parents: Sequence[int] = PARENTS) -> np.ndarray:

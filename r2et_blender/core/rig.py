@@ -278,7 +278,7 @@ def pose_from_result(rig: Rig, rotations: np.ndarray, root_positions: np.ndarray
     location inherited from the parent).
     """
     extra_rotations = extra_rotations or {}
-    world22, _ = kinematics.forward_kinematics(rotations, np.zeros((S.NUM_JOINTS, 3)))
+    world22 = kinematics.world_from_local(rotations)
     t = rotations.shape[0]
     nb = len(rig.bone_names)
     parents = np.asarray(rig.parents)
