@@ -221,7 +221,8 @@ def qnormalize(q: np.ndarray) -> np.ndarray:
 
 def _linear(x: np.ndarray, layer: tuple[np.ndarray, np.ndarray | None]) -> np.ndarray:
     w, b = layer  # w is stored transposed: (in, out)
-    y = x @ w
+    # One 2-D product: a stacked (..., n, in) @ (in, out) runs one small BLAS call per stack entry.
+    y = (x.reshape(-1, x.shape[-1]) @ w).reshape(x.shape[:-1] + (w.shape[1],))
     if b is not None:
         y += b
     return y
