@@ -24,11 +24,24 @@ def _apply_preferences() -> None:
     return None
 
 
+def _use_extension_cache() -> None:
+    """Per-character preparation (:mod:`..core.prep_cache`) goes to the extension's user folder
+    when installed as an extension; a dev package keeps the default (``XDG_CACHE_HOME``)."""
+    from ..core import prep_cache
+    from .preferences import ADDON_ID
+
+    try:
+        prep_cache.set_directory(bpy.utils.extension_path_user(ADDON_ID, path="cache", create=True))
+    except (ValueError, KeyError):  # not running as an extension
+        prep_cache.set_directory(None)
+
+
 def register() -> None:
     global _cli_handle
     from . import properties
     from .cli_command import execute
 
+    _use_extension_cache()
     for cls in _classes():
         bpy.utils.register_class(cls)
     properties.attach()

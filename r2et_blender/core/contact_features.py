@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import body, kinematics
+from . import body, kinematics, prep_cache
 from . import quaternion as Q
 from . import skeleton
 
@@ -111,10 +111,43 @@ class ContactGeometry:
 
 def geometry(offsets, vertices, weights) -> ContactGeometry:
     """The :class:`ContactGeometry` of a character: ``offsets`` (22, 3), T-pose ``vertices``
-    (V, 3) and skinning ``weights`` (V, 22) in the canonical frame."""
+    (V, 3) and skinning ``weights`` (V, 22) in the canonical frame. Kept on disk between runs,
+    keyed by the content of the three (:mod:`.prep_cache`; the mesh's faces do not enter it)."""
     offsets = np.asarray(offsets, dtype=np.float64)
     v = np.asarray(vertices, dtype=np.float64)
     w = np.asarray(weights, dtype=np.float64)
+    return prep_cache.cached("contact", (offsets, v, w), lambda: _build_geometry(offsets, v, w),
+                             _to_arrays, _from_arrays)
+
+
+_HULL_FIELDS = ("vertices", "faces", "normals", "offsets")
+
+
+def _to_arrays(geo: ContactGeometry) -> dict[str, np.ndarray]:
+    out = {"offsets": geo.offsets, "height": np.float64(geo.height), "tpose_positions": geo.tpose_positions,
+           "points": geo.points, "point_weights": geo.point_weights, "point_valid": geo.point_valid,
+           "part_joints": geo.part_joints, "normals": geo.normals, "plane_offsets": geo.plane_offsets}
+    for f in _HULL_FIELDS:  # the hulls, concatenated, with their lengths
+        parts = [getattr(h, f) for h in geo.hulls]
+        out[f"hull_{f}"] = np.concatenate(parts) if parts else np.zeros((0,))
+        out[f"hull_{f}_counts"] = np.array([len(a) for a in parts], dtype=np.int64)
+    return out
+
+
+def _from_arrays(a: dict[str, np.ndarray]) -> ContactGeometry:
+    pieces = {f: np.split(a[f"hull_{f}"], np.cumsum(a[f"hull_{f}_counts"])[:-1]) if len(a[f"hull_{f}_counts"])
+              else [] for f in _HULL_FIELDS}
+    hulls = [body.PartMesh(int(j), *(pieces[f][i] for f in _HULL_FIELDS)) for i, j in enumerate(a["part_joints"])]
+    geo = ContactGeometry(a["offsets"], float(a["height"]), a["tpose_positions"], a["points"], a["point_weights"],
+                          a["point_valid"].astype(bool), a["part_joints"].astype(np.int64), a["normals"],
+                          a["plane_offsets"], hulls)
+    if geo.points.shape[:2] != geo.point_valid.shape or geo.normals.shape[:2] != geo.plane_offsets.shape \
+            or len(hulls) != geo.num_parts:
+        raise ValueError("inconsistent cached contact geometry")
+    return geo
+
+
+def _build_geometry(offsets: np.ndarray, v: np.ndarray, w: np.ndarray) -> ContactGeometry:
     dom = body.dominant_joint(w)
     k = POINTS_PER_REGION
     pts = np.zeros((len(REGIONS), k, 3))
