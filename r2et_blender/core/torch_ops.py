@@ -38,6 +38,12 @@ _FAR = 1.0e4
 """Outside distance (metres) used for points outside a part's grid box."""
 
 
+
+def _broadcast_shapes(*shapes) -> torch.Size:
+    """``torch.broadcast_shapes`` without its first-call cost: that imports torch's symbolic
+    shape machinery (sympy), a second or more of every process's start."""
+    return torch.Size(np.broadcast_shapes(*(tuple(s) for s in shapes)))
+
 def _tensor(x, dtype, device) -> torch.Tensor:
     return torch.as_tensor(x if torch.is_tensor(x) else np.asarray(x), dtype=dtype, device=device)
 
@@ -120,7 +126,7 @@ def forward_kinematics(local: torch.Tensor, offsets: torch.Tensor, root: torch.T
     """
     offsets = _like(offsets, local)
     root = offsets[..., 0, :] if root is None else _like(root, local)
-    lead = torch.broadcast_shapes(local.shape[:-2], offsets.shape[:-2], root.shape[:-1])
+    lead = _broadcast_shapes(local.shape[:-2], offsets.shape[:-2], root.shape[:-1])
     num = local.shape[-2]
     if offsets.shape[-2] != num or len(parents) != num:
         raise ValueError(f"local has {num} joints, offsets {offsets.shape[-2]}, parents {len(parents)}")
@@ -244,7 +250,7 @@ class FieldSampler(torch.nn.Module):
         return vals.reshape(p, -1), inbox
 
     def _empty(self, points, world_rot, positions) -> torch.Tensor:
-        lead = torch.broadcast_shapes(points.shape[:-2], world_rot.shape[:-2], positions.shape[:-2])
+        lead = _broadcast_shapes(points.shape[:-2], world_rot.shape[:-2], positions.shape[:-2])
         return points.new_zeros(lead + points.shape[-2:-1])
 
     def inside(self, points: torch.Tensor, world_rot: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
