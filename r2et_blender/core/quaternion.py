@@ -274,6 +274,15 @@ def _orthonormalize_svd(m: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
+def _orthonormal_error(x: np.ndarray) -> np.ndarray:
+    """Largest entry of ``|x xᵀ − I|`` per (N, 3, 3) matrix, from the rows' six dot products."""
+    r0, r1, r2 = x[:, 0], x[:, 1], x[:, 2]
+    dots = np.stack([np.einsum("ij,ij->i", a, b) for a, b in ((r0, r0), (r1, r1), (r2, r2), (r0, r1), (r0, r2),
+                                                                (r1, r2))])
+    dots[:3] -= 1.0
+    return np.abs(dots).max(axis=0)
+
+
 def orthonormalize(m) -> np.ndarray:
     """Nearest rotation matrices (Frobenius norm) to ``(..., 3, 3)`` matrices, det = +1.
 
@@ -299,17 +308,16 @@ def orthonormalize(m) -> np.ndarray:
     det = np.einsum("ij,ij->i", x[:, 0], _cross_rows(x[:, 1], x[:, 2]))
     good = det > _tiny(m.dtype)
     x = x / np.cbrt(np.where(good, det, 1.0))[:, None, None]
-    eye = np.eye(3, dtype=m.dtype)
     tol = 1e-12 if m.dtype == np.float64 else 1e-5
-    ok = np.zeros(len(x), dtype=bool)
-    for _ in range(_POLAR_STEPS if good.any() else 0):
+    ok = good & (_orthonormal_error(x) < tol)  # already a rotation (e.g. composed in float64): no step
+    for _ in range(_POLAR_STEPS if good.any() and not ok.all() else 0):
         c12 = _cross_rows(x[:, 1], x[:, 2])
         det = np.einsum("ij,ij->i", x[:, 0], c12)
         good &= det > _tiny(m.dtype)
         inv_t = np.stack((c12, _cross_rows(x[:, 2], x[:, 0]), _cross_rows(x[:, 0], x[:, 1])), axis=1)
         inv_t /= np.where(good, det, 1.0)[:, None, None]
         x = np.where(good[:, None, None], 0.5 * (x + inv_t), x)
-        ok = good & (np.abs(x @ np.swapaxes(x, -1, -2) - eye).max(axis=(-2, -1)) < tol)
+        ok = good & (_orthonormal_error(x) < tol)
         if ok.all():
             break
     out = np.swapaxes(x, -1, -2)
