@@ -19,7 +19,7 @@ import pytest
 
 import rigs
 
-FRAMES = 450  # more than two of the reader's chunks (READ_CHUNK = 200)
+FRAMES = 450  # more than two of the frame-by-frame reader's chunks (READ_CHUNK = 200)
 
 
 @pytest.fixture
@@ -58,6 +58,12 @@ def _pair(target_action: bool = True):
         _animate(tgt, frames=(1, 20)).name = "TgtOld"
     bpy.context.scene.frame_set(7)
     return src, tgt
+
+
+def _frame_by_frame(src):
+    """A constraint that changes nothing but sends the read to frame_set (chunks of READ_CHUNK
+    frames, with progress and cancel points between them) instead of the bulk F-curve reader."""
+    src.pose.bones["Spine"].constraints.new("LIMIT_ROTATION")  # no axis limited: the pose is unchanged
 
 
 def _choose(source, target, method="copy"):
@@ -179,12 +185,15 @@ def random_r2et(installed_extension, tmp_path):
 # --- the state machine --------------------------------------------------------------------------
 
 
-def test_job_gives_what_execute_gives(scene, installed_extension):
+@pytest.mark.parametrize("reader", ["bulk", "frame_set"])
+def test_job_gives_what_execute_gives(scene, installed_extension, reader):
     import bpy
 
     progress = _ext(installed_extension, "blender.progress")
     pipeline = _ext(installed_extension, "blender.pipeline")
     src, tgt = _pair()
+    if reader == "frame_set":
+        _frame_by_frame(src)
     job = progress.RetargetJob(src, tgt, method="copy", threaded=True)
     seen = []
     while job.step() == "RUNNING":
@@ -193,7 +202,9 @@ def test_job_gives_what_execute_gives(scene, installed_extension):
     stages = [p.stage for p in seen]
     assert stages[0] == "start" and "read" in stages and "bodies" in stages and stages[-1] == "write"
     reads = [(p.done, p.total) for p in seen if p.stage == "read"]
-    assert reads == [(200, FRAMES), (400, FRAMES), (FRAMES, FRAMES)]
+    # The bulk reader reads the whole action at once; frame by frame it reports each chunk.
+    assert reads == ([(200, FRAMES), (400, FRAMES), (FRAMES, FRAMES)] if reader == "frame_set"
+                     else [(FRAMES, FRAMES)])
     fractions = [p.fraction for p in seen]
     assert fractions == sorted(fractions) and 0.0 <= fractions[0] and fractions[-1] < 1.0
     modal_action = tgt.animation_data.action
@@ -207,6 +218,7 @@ def test_job_gives_what_execute_gives(scene, installed_extension):
 def test_cancel_at_every_step_changes_nothing(scene, installed_extension):
     progress = _ext(installed_extension, "blender.progress")
     src, tgt = _pair()
+    _frame_by_frame(src)  # cancel points inside the read too
     full = progress.RetargetJob(src, tgt, method="copy", threaded=False)
     before = _snapshot()
     n = 0
