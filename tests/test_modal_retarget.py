@@ -423,6 +423,7 @@ def test_esc_cancels_and_changes_nothing(scene, installed_extension):
 
     retarget = _ext(installed_extension, "blender.operators.retarget")
     src, tgt = _pair()
+    _frame_by_frame(src)  # Esc in the middle of reading
     _choose(src, tgt)
     before = _snapshot()
     op, reports = _op()
