@@ -1,5 +1,5 @@
 """Benchmark: the balance slider path (re-blend of cached R²ET intermediates + rewrite of the
-rotation keys of the bones the blend moves) for 1,000 frames. Target: ≤ 30 ms.
+rotation keys of the bones the blend moves) for 1,000 frames. Target (issue #16): ≤ 10 ms.
 
 Run: .venv/bin/python benchmarks/reblend.py [--frames 1000] [--repeat 20] [--convention mixamo]
 Builds a synthetic test character (tests/rigs.py, fingers and twist bones included), writes a
@@ -102,7 +102,7 @@ def main() -> None:
     animated = timed(lambda: balance.reblend_object(arm), args.repeat)
     print(line(f"re-blend with {len(balance.animated_paths(arm))} animated settings", animated))
     best = min(static)
-    print(f"target <= 30 ms: {'met' if best <= 0.030 else 'NOT met'} ({best * 1000:.1f} ms)")
+    print(f"target <= 10 ms: {'met' if best <= 0.010 else 'NOT met'} ({best * 1000:.1f} ms)")
 
 
 if __name__ == "__main__":
