@@ -139,11 +139,20 @@ def main() -> None:
             def run():
                 net.forward(*x, strength=1.0)
         seconds = best_of(run, args.repeat)
+        if c.semantic_inputs:  # ΔF_s's input features (forward kinematics, no products): part of the pass
+            from r2et_blender.core import semantic_inputs
+
+            if backend == "torch":
+                features = best_of(lambda: semantic_inputs.semantic_inputs_torch(tx[0], tx[1], tx[2]), args.repeat)
+            else:
+                features = best_of(lambda: semantic_inputs.semantic_inputs(x[0], x[1][:, None], x[2][:, None]),
+                                   args.repeat)
         fps = args.frames / seconds
         limit = peak * 1e9 / per_frame
         print(f"{backend:6s} matmul {peak:7.1f} GFLOP/s (square {args.matmul_size}) → limit {limit:9,.0f} frames/s; "
               f"networks {fps:9,.0f} frames/s ({seconds * 1000:.1f} ms per {args.frames} frames, "
-              f"{per_frame * fps / 1e9:.1f} GFLOP/s) = {fps / limit:.0%} of the limit")
+              f"{per_frame * fps / 1e9:.1f} GFLOP/s) = {fps / limit:.0%} of the limit"
+              + (f"; of it the semantic input features {features * 1000:.1f} ms" if c.semantic_inputs else ""))
         for name, (m, k, n) in list(shapes.items())[1:]:
             print(f"        {name}: {matmul_gflops(backend, m, k, n, args.repeat):.1f} GFLOP/s")
 

@@ -75,14 +75,13 @@ def position_gradient(pos: np.ndarray, pos_src: np.ndarray) -> np.ndarray:
     ∂L/∂d_ik (as an entry of row i) = (E_ik − Σ_m E_im S_im) / r_i; d_ik and d_ki are the same
     distance, so ∂L/∂p_i = Σ_k (G_ik + G_ki) (p_i − p_k) / d_ik."""
     diff = pos[..., :, None, :] - pos[..., None, :, :]
-    d = np.linalg.norm(diff, axis=-1)
+    d = np.sqrt(np.einsum("...k,...k->...", diff, diff))  # (no np.linalg.norm: several times slower here)
     r = np.maximum(d.sum(-1, keepdims=True), 1e-12)
     s = d / r
     e = 2.0 * (s - semantic_matrix(pos_src))
     g = (e - (e * s).sum(-1, keepdims=True)) / r
     h = g + np.swapaxes(g, -1, -2)
-    unit = diff / np.maximum(d, 1e-12)[..., None]
-    return (h[..., None] * unit).sum(-2)
+    return np.einsum("...ik,...ikc->...ic", h / np.maximum(d, 1e-12), diff)  # Σ_k h_ik (p_i − p_k) / d_ik
 
 
 def _size(offsets: np.ndarray) -> np.ndarray:
