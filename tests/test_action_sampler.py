@@ -94,6 +94,12 @@ def _animate(arm, rng, object_motion: bool = True):
     fc = next(c for c in bag.fcurves if c.data_path.endswith(".scale"))
     for k in fc.keyframe_points:
         k.interpolation = "CONSTANT"
+    # Free handles longer than their segments (Blender shortens them so the curve cannot loop).
+    fc = next(c for c in bag.fcurves if c.data_path.endswith(".location"))
+    k = fc.keyframe_points[1]
+    k.handle_left_type = k.handle_right_type = "FREE"
+    k.handle_left = (k.co.x - 6.0, k.co.y - 0.2)
+    k.handle_right = (k.co.x + 8.0, k.co.y + 0.3)
     return ad.action
 
 
