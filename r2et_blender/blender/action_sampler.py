@@ -6,10 +6,12 @@ reads the keyframes in bulk (``foreach_get``), evaluates them with
 for a thousand frames, where ``frame_set`` re-evaluates the dependency graph once per frame.
 :func:`problem` names whatever this cannot reproduce (constraints, drivers, NLA, an unusual
 interpolation or F-curve modifier, object animation under an animated parent, ...); the scene
-reader then samples with ``frame_set`` as before. Nothing in the scene is changed.
+reader then samples with ``frame_set`` (:func:`frame_set_poses`, also here). Nothing in the
+scene is changed (the current frame is restored after ``frame_set``).
 """
 from __future__ import annotations
 
+import math
 import re
 
 import bpy
@@ -207,3 +209,80 @@ def sample(obj, bones: list, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray
     else:
         worlds = np.broadcast_to(world, (t, 4, 4))
     return mats, CANONICAL_FROM_BLENDER @ worlds
+
+
+# ----------------------------------------------------------------------------- frame by frame
+
+
+def pose_index(obj, bones: list) -> list[int]:
+    """Indices into ``obj.pose.bones`` of ``bones``."""
+    names = {pb.name: i for i, pb in enumerate(obj.pose.bones)}
+    return [names[b.name] for b in bones]
+
+
+def set_frame(scene, frame: float) -> None:
+    """Go to a fractional scene frame (whole frame and subframe)."""
+    whole = math.floor(frame)
+    scene.frame_set(int(whole), subframe=float(frame - whole))
+
+
+READ_CHUNK = 200
+"""Frames sampled between two yields of :func:`frame_set_poses` (progress and cancel points of
+``scene_reader.iter_read_motion``)."""
+_SIMULATIONS = {"CLOTH", "SOFT_BODY", "PARTICLE_SYSTEM", "DYNAMIC_PAINT", "FLUID", "COLLISION"}
+
+
+def _skin_to_mute(obj) -> list:
+    """Armature modifiers (shown in the viewport) of the scene's meshes, switched off while
+    ``obj``'s poses are sampled: bone matrices do not depend on them, and deforming skinned
+    meshes (the source's own, a target that already has an action) is most of a frame change's
+    cost. Meshes that ``obj`` depends on (a constraint target, a parent), linked or overridden
+    meshes and meshes with a simulation (whose cache must not be touched) are left alone."""
+    needed = {getattr(c, "target", None) for pb in obj.pose.bones for c in pb.constraints}
+    needed |= {getattr(c, "target", None) for c in obj.constraints}
+    parent = obj.parent
+    while parent is not None:
+        needed.add(parent)
+        parent = parent.parent
+    return [m for ob in bpy.context.scene.objects
+            if ob.type == "MESH" and ob not in needed and ob.library is None and ob.override_library is None
+            and not any(md.type in _SIMULATIONS for md in ob.modifiers)
+            for m in ob.modifiers if m.type == "ARMATURE" and m.show_viewport]
+
+
+def _show(modifiers, on: bool) -> None:
+    for m in modifiers:
+        m.show_viewport = on
+
+
+def frame_set_poses(obj, bones: list, frames: np.ndarray):
+    """(T, B, 4, 4) pose matrices of ``bones`` and (T, 4, 4) canonical worlds at scene
+    ``frames``, sampled by changing the scene frame (a generator: yields ``(frames read,
+    frames)`` every :data:`READ_CHUNK` frames; the current frame is restored, also when closed)."""
+    scene = bpy.context.scene
+    order = pose_index(obj, bones)
+    t = len(frames)
+    # Raw float32 buffers, filled by foreach_get per frame and converted once at the end
+    # (pose_bone.matrix and matrix_world come column-major).
+    raw = np.empty((t, len(obj.pose.bones) * 16), dtype=np.float32)
+    raw_world = np.empty((t, 16), dtype=np.float32)
+    pose_bones = obj.pose.bones
+    current = (scene.frame_current, scene.frame_subframe)
+    muted = _skin_to_mute(obj)
+    try:
+        for k, f in enumerate(frames):
+            if k % READ_CHUNK == 0:
+                _show(muted, False)
+            set_frame(scene, float(f))
+            pose_bones.foreach_get("matrix", raw[k])
+            obj.path_resolve("matrix_world", False).foreach_get(raw_world[k])
+            if (k + 1) % READ_CHUNK == 0 and k + 1 < t:
+                _show(muted, True)  # between chunks the scene looks as it was
+                scene.frame_set(current[0], subframe=current[1])
+                yield k + 1, t
+    finally:
+        _show(muted, True)
+        scene.frame_set(current[0], subframe=current[1])
+    mats = raw.reshape(t, -1, 4, 4).transpose(0, 1, 3, 2)[:, order].astype(np.float64)
+    worlds = CANONICAL_FROM_BLENDER @ raw_world.reshape(t, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    return mats, worlds

@@ -19,6 +19,9 @@ from ..core import rig as rig_mod
 from ..core.errors import MappingError, MotionError, RigError
 from ..core.types import CANONICAL_FROM_BLENDER, Character, Motion, Rig
 from . import action_sampler
+from .action_sampler import READ_CHUNK, frame_set_poses  # noqa: F401  (the reader's public names)
+from .action_sampler import pose_index as _pose_index
+from .action_sampler import set_frame as _set_frame
 
 MAX_FRAMES = bvh_check.MAX_FRAMES
 """Longest motion read in one go (frames)."""
@@ -60,11 +63,6 @@ def _pose_matrices(obj, order: list[int]) -> np.ndarray:
     buf = np.empty(n * 16, dtype=np.float32)
     obj.pose.bones.foreach_get("matrix", buf)
     return buf.reshape(n, 4, 4).transpose(0, 2, 1)[order].astype(np.float64)
-
-
-def _pose_index(obj, bones: list) -> list[int]:
-    names = {pb.name: i for i, pb in enumerate(obj.pose.bones)}
-    return [names[b.name] for b in bones]
 
 
 def action_has_keys(action) -> bool:
@@ -185,11 +183,6 @@ def _rest_data(obj, bones, mapping, overrides, role):
     return mapping, parents, rest, tails
 
 
-def _set_frame(scene, frame: float) -> None:
-    whole = math.floor(frame)
-    scene.frame_set(int(whole), subframe=float(frame - whole))
-
-
 def sample_frames(start: float, end: float, scene_fps: float, fps: float | None) -> np.ndarray:
     """Scene frames at which a motion from ``start`` to ``end`` is sampled at ``fps``
     (default: the scene's rate). Sampling is by time, so fractional keys (glTF) are honoured."""
@@ -203,34 +196,6 @@ def sample_frames(start: float, end: float, scene_fps: float, fps: float | None)
     if count > MAX_FRAMES:
         raise MotionError(f"The action is {count} frames long; at most {MAX_FRAMES} frames can be retargeted at once")
     return start + step * np.arange(count)
-
-
-READ_CHUNK = 200
-"""Frames sampled between two yields of :func:`iter_read_motion` (progress / cancel points)."""
-_SIMULATIONS = {"CLOTH", "SOFT_BODY", "PARTICLE_SYSTEM", "DYNAMIC_PAINT", "FLUID", "COLLISION"}
-
-
-def _skin_to_mute(obj) -> list:
-    """Armature modifiers (shown in the viewport) of the scene's meshes, switched off while
-    ``obj``'s poses are sampled: bone matrices do not depend on them, and deforming skinned
-    meshes (the source's own, a target that already has an action) is most of a frame change's
-    cost. Meshes that ``obj`` depends on (a constraint target, a parent), linked or overridden
-    meshes and meshes with a simulation (whose cache must not be touched) are left alone."""
-    needed = {getattr(c, "target", None) for pb in obj.pose.bones for c in pb.constraints}
-    needed |= {getattr(c, "target", None) for c in obj.constraints}
-    parent = obj.parent
-    while parent is not None:
-        needed.add(parent)
-        parent = parent.parent
-    return [m for ob in bpy.context.scene.objects
-            if ob.type == "MESH" and ob not in needed and ob.library is None and ob.override_library is None
-            and not any(md.type in _SIMULATIONS for md in ob.modifiers)
-            for m in ob.modifiers if m.type == "ARMATURE" and m.show_viewport]
-
-
-def _show(modifiers, on: bool) -> None:
-    for m in modifiers:
-        m.show_viewport = on
 
 
 def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
@@ -283,39 +248,6 @@ def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
     motion = rig_mod.motion_from_pose(rig, rots, heads, fps=fps or scene_fps, name=action.name,
                                       frame_start=start, extras=extras)
     return motion, rig
-
-
-def frame_set_poses(obj, bones: list, frames: np.ndarray):
-    """(T, B, 4, 4) pose matrices of ``bones`` and (T, 4, 4) canonical worlds at scene
-    ``frames``, sampled by changing the scene frame (a generator: yields ``(frames read,
-    frames)`` every :data:`READ_CHUNK` frames; the current frame is restored, also when closed)."""
-    scene = bpy.context.scene
-    order = _pose_index(obj, bones)
-    t = len(frames)
-    # Raw float32 buffers, filled by foreach_get per frame and converted once at the end
-    # (pose_bone.matrix and matrix_world come column-major).
-    raw = np.empty((t, len(obj.pose.bones) * 16), dtype=np.float32)
-    raw_world = np.empty((t, 16), dtype=np.float32)
-    pose_bones = obj.pose.bones
-    current = (scene.frame_current, scene.frame_subframe)
-    muted = _skin_to_mute(obj)
-    try:
-        for k, f in enumerate(frames):
-            if k % READ_CHUNK == 0:
-                _show(muted, False)
-            _set_frame(scene, float(f))
-            pose_bones.foreach_get("matrix", raw[k])
-            obj.path_resolve("matrix_world", False).foreach_get(raw_world[k])
-            if (k + 1) % READ_CHUNK == 0 and k + 1 < t:
-                _show(muted, True)  # between chunks the scene looks as it was
-                scene.frame_set(current[0], subframe=current[1])
-                yield k + 1, t
-    finally:
-        _show(muted, True)
-        scene.frame_set(current[0], subframe=current[1])
-    mats = raw.reshape(t, -1, 4, 4).transpose(0, 1, 3, 2)[:, order].astype(np.float64)
-    worlds = CANONICAL_FROM_BLENDER @ raw_world.reshape(t, 4, 4).transpose(0, 2, 1).astype(np.float64)
-    return mats, worlds
 
 
 def _read_rig_with_reference(obj, bones, mapping, mats, worlds, frames) -> Rig:
