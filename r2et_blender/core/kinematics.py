@@ -87,14 +87,6 @@ def forward_kinematics(local_rotations, offsets, parents: Sequence[int] = PARENT
     return world, pos
 
 
-def _levels(par: np.ndarray) -> list[np.ndarray]:
-    """Joints other than the root grouped by depth (parents' groups first)."""
-    depth = np.zeros(len(par), dtype=np.int64)
-    for j in range(1, len(par)):
-        depth[j] = depth[par[j]] + 1
-    return [np.flatnonzero(depth == level) for level in range(1, int(depth.max()) + 1)]
-
-
 def world_from_local(local_rotations, parents: Sequence[int] = PARENTS) -> np.ndarray:
     """World rotations ``(..., J, 4)`` of local rotations ``(..., J, 4)``: the rotation part of
     :func:`forward_kinematics` alone (no positions), the inverse of :func:`local_from_world`."""
@@ -102,10 +94,13 @@ def world_from_local(local_rotations, parents: Sequence[int] = PARENTS) -> np.nd
     if local.ndim < 2 or local.shape[-1] != 4:
         raise ValueError(f"local_rotations must have shape (..., J, 4), got {local.shape}")
     par = _check_parents(parents, local.shape[-2])
-    world = local.copy()
-    for js in _levels(par):
-        world[..., js, :] = quat.multiply(world[..., par[js], :], local[..., js, :])
-    return world
+    lead = local.shape[:-2]
+    q = _planes(local, int(np.prod(lead, dtype=np.int64)))
+    world = np.empty_like(q)
+    world[:, 0] = q[:, 0]
+    for j in range(1, local.shape[-2]):
+        _compose(world, q, j, par[j])
+    return _rows(world, lead)
 
 
 def _planes(x: np.ndarray, m: int) -> np.ndarray:
@@ -140,6 +135,18 @@ def _forward_components(local: np.ndarray, offs: np.ndarray, par: np.ndarray, ro
     return _rows(world, lead), _rows(pos, lead)
 
 
+def _compose(world: np.ndarray, q: np.ndarray, j: int, p: int):
+    """``world[:, j] = world[:, p] ⊗ q[:, j]`` on component planes (the formula of
+    :func:`.quaternion.multiply`); returns the parent's four component rows."""
+    aw, ax, ay, az = world[0, p], world[1, p], world[2, p], world[3, p]
+    bw, bx, by, bz = q[0, j], q[1, j], q[2, j], q[3, j]
+    world[0, j] = aw * bw - ax * bx - ay * by - az * bz
+    world[1, j] = aw * bx + ax * bw + ay * bz - az * by
+    world[2, j] = aw * by - ax * bz + ay * bw + az * bx
+    world[3, j] = aw * bz + ax * by - ay * bx + az * bw
+    return aw, ax, ay, az
+
+
 def _repose(q: np.ndarray, o: np.ndarray, par: np.ndarray, world: np.ndarray, pos: np.ndarray, joints) -> None:
     """World rotations and positions of ``joints`` (in order) from their parents', in place.
 
@@ -150,12 +157,7 @@ def _repose(q: np.ndarray, o: np.ndarray, par: np.ndarray, world: np.ndarray, po
     tiny = world.dtype.type(np.finfo(world.dtype).tiny * 1e3)
     for j in joints:
         p = par[j]
-        aw, ax, ay, az = world[0, p], world[1, p], world[2, p], world[3, p]
-        bw, bx, by, bz = q[0, j], q[1, j], q[2, j], q[3, j]
-        world[0, j] = aw * bw - ax * bx - ay * by - az * bz
-        world[1, j] = aw * bx + ax * bw + ay * bz - az * by
-        world[2, j] = aw * by - ax * bz + ay * bw + az * bx
-        world[3, j] = aw * bz + ax * by - ay * bx + az * bw
+        aw, ax, ay, az = _compose(world, q, j, p)
         # rotate(world[p], offset): ((w² − u·u) v + 2 (u·v) u + 2 w (u × v)) / |q|²
         vx, vy, vz = o[j, 0], o[j, 1], o[j, 2]
         uu = ax * ax + ay * ay + az * az
