@@ -181,3 +181,13 @@ def test_forward_kinematics_broadcasts_per_pose_offsets_and_roots():
             w1, p1 = forward_kinematics(q[b, t], offsets[b, 0], root_position=root[t])
             np.testing.assert_allclose(world[b, t], w1, atol=1e-12)
             np.testing.assert_allclose(pos[b, t], p1, atol=1e-12)
+
+
+def test_world_from_local_is_forward_kinematics_rotations_and_inverts_local_from_world():
+    from r2et_blender.core.kinematics import world_from_local
+
+    rng = np.random.default_rng(5)
+    local = Q.normalize(rng.normal(size=(7, NUM_JOINTS, 4)))
+    world = world_from_local(local)
+    np.testing.assert_allclose(world, forward_kinematics(local, rng.normal(size=(NUM_JOINTS, 3)))[0], atol=1e-12)
+    np.testing.assert_allclose(Q.standardize(local_from_world(world)), Q.standardize(local), atol=1e-12)

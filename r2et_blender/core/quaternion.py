@@ -133,17 +133,14 @@ def multiply(a, b) -> np.ndarray:
     a, b = _floats(a, b)
     _check_shape(a, 4, "a")
     _check_shape(b, 4, "b")
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        axis=-1,
-    )
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def conjugate(q) -> np.ndarray:
@@ -176,11 +173,19 @@ def rotate(q, v) -> np.ndarray:
     q, v = _floats(q, v)
     _check_shape(q, 4, "q")
     _check_shape(v, 3, "v")
-    w = q[..., :1]
-    u = q[..., 1:]
-    n2 = np.maximum(w * w + _dot(u, u), _tiny(q.dtype))
-    # q v q* = (w² - u·u) v + 2 (u·v) u + 2 w (u × v)
-    return ((w * w - _dot(u, u)) * v + 2 * _dot(u, v) * u + 2 * w * np.cross(u, v)) / n2
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    uu = x * x + y * y + z * z
+    n2 = np.maximum(w * w + uu, _tiny(q.dtype))
+    # q v q* = (w² - u·u) v + 2 (u·v) u + 2 w (u × v), by components (no cross/sum calls)
+    a = (w * w - uu) / n2
+    b = 2 * (x * vx + y * vy + z * vz) / n2
+    c = 2 * w / n2
+    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,), dtype=np.result_type(q, v))
+    out[..., 0] = a * vx + b * x + c * (y * vz - z * vy)
+    out[..., 1] = a * vy + b * y + c * (z * vx - x * vz)
+    out[..., 2] = a * vz + b * z + c * (x * vy - y * vx)
+    return out
 
 
 # ----------------------------------------------------------------------------- matrices
@@ -269,6 +274,15 @@ def _orthonormalize_svd(m: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
+def _orthonormal_error(x: np.ndarray) -> np.ndarray:
+    """Largest entry of ``|x xᵀ − I|`` per (N, 3, 3) matrix, from the rows' six dot products."""
+    r0, r1, r2 = x[:, 0], x[:, 1], x[:, 2]
+    dots = np.stack([np.einsum("ij,ij->i", a, b) for a, b in ((r0, r0), (r1, r1), (r2, r2), (r0, r1), (r0, r2),
+                                                                (r1, r2))])
+    dots[:3] -= 1.0
+    return np.abs(dots).max(axis=0)
+
+
 def orthonormalize(m) -> np.ndarray:
     """Nearest rotation matrices (Frobenius norm) to ``(..., 3, 3)`` matrices, det = +1.
 
@@ -294,17 +308,16 @@ def orthonormalize(m) -> np.ndarray:
     det = np.einsum("ij,ij->i", x[:, 0], _cross_rows(x[:, 1], x[:, 2]))
     good = det > _tiny(m.dtype)
     x = x / np.cbrt(np.where(good, det, 1.0))[:, None, None]
-    eye = np.eye(3, dtype=m.dtype)
     tol = 1e-12 if m.dtype == np.float64 else 1e-5
-    ok = np.zeros(len(x), dtype=bool)
-    for _ in range(_POLAR_STEPS if good.any() else 0):
+    ok = good & (_orthonormal_error(x) < tol)  # already a rotation (e.g. composed in float64): no step
+    for _ in range(_POLAR_STEPS if good.any() and not ok.all() else 0):
         c12 = _cross_rows(x[:, 1], x[:, 2])
         det = np.einsum("ij,ij->i", x[:, 0], c12)
         good &= det > _tiny(m.dtype)
         inv_t = np.stack((c12, _cross_rows(x[:, 2], x[:, 0]), _cross_rows(x[:, 0], x[:, 1])), axis=1)
         inv_t /= np.where(good, det, 1.0)[:, None, None]
         x = np.where(good[:, None, None], 0.5 * (x + inv_t), x)
-        ok = good & (np.abs(x @ np.swapaxes(x, -1, -2) - eye).max(axis=(-2, -1)) < tol)
+        ok = good & (_orthonormal_error(x) < tol)
         if ok.all():
             break
     out = np.swapaxes(x, -1, -2)
