@@ -149,7 +149,7 @@ def register_r2et(backend: str, workdir: Path) -> str:
     import torch
 
     from r2et_blender.core.model import R2ET, R2ETMethod, preset_config
-    from r2et_blender.core.model_io import export_numpy, load_model
+    from r2et_blender.r2et.model_io import export_numpy, load_model
     from r2et_blender.core.numpy_model import NumpyR2ET, NumpyR2ETMethod
 
     pt, _ = r2et_weights()

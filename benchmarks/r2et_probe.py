@@ -29,7 +29,7 @@ def load(path: Path):
     import torch
 
     from r2et_blender.core.model import R2ET, Normalization, R2ETConfig
-    from r2et_blender.core.model_io import load_model
+    from r2et_blender.r2et.model_io import load_model
 
     if path.name.startswith("final") or path.parent.name == "models":
         return load_model(path)[0]

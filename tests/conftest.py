@@ -150,7 +150,7 @@ def random_r2et_npz(tmp_path_factory) -> Path:
     torch = pytest.importorskip("torch")
     torch.set_num_threads(1)
     from r2et_blender.core.model import R2ET, preset_config
-    from r2et_blender.core.model_io import export_numpy
+    from r2et_blender.r2et.model_io import export_numpy
 
     torch.manual_seed(0)
     model = R2ET(preset_config("cpu"))

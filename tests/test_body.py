@@ -1,5 +1,5 @@
 """Tests for r2et_blender.core.body: vertex sets, shape descriptor φ, part meshes, exact
-distances and the body distance fields (sampled through core.torch_ops.FieldSampler)."""
+distances and the body distance fields (sampled through r2et.torch_ops.FieldSampler)."""
 from __future__ import annotations
 
 import io
@@ -263,7 +263,7 @@ def test_grid_nodes_are_exact(built):
 def _sampler(fields):
     torch = pytest.importorskip("torch")
     torch.set_num_threads(1)
-    from r2et_blender.core.torch_ops import FieldSampler
+    from r2et_blender.r2et.torch_ops import FieldSampler
     return torch, FieldSampler(fields, dtype=torch.float64)
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from r2et_blender.core import contact_features as CF
 from r2et_blender.core import contact_guard as G
 from r2et_blender.core import quaternion as Q
-from r2et_blender.core import r2et_inference
+from r2et_blender.r2et import inference as r2et_inference
 from r2et_blender.core import skeleton
 from r2et_blender.core.types import Motion
 

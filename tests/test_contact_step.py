@@ -12,7 +12,8 @@ from r2et_blender.core import contact_features as CF
 from r2et_blender.core import contact_step as S
 from r2et_blender.core import kinematics
 from r2et_blender.core import quaternion as Q
-from r2et_blender.core import r2et_inference, skeleton
+from r2et_blender.core import skeleton
+from r2et_blender.r2et import inference as r2et_inference
 from r2et_blender.core.types import Motion
 from test_contact_guard import pose
 

@@ -166,7 +166,7 @@ def random_r2et(installed_extension, tmp_path):
     import torch
 
     from r2et_blender.core.model import R2ET, preset_config
-    from r2et_blender.core.model_io import export_numpy
+    from r2et_blender.r2et.model_io import export_numpy
 
     torch.manual_seed(0)
     path = export_numpy(tmp_path / "random.npz", R2ET(preset_config("cpu")).eval())

@@ -20,7 +20,7 @@ from r2et_blender.core.model import (  # noqa: E402
     blend, blend_numpy, count_parameters, discriminator_features, preset_config, quat_mul,
     reblend, register_r2et,
 )
-from r2et_blender.core.model_io import export_numpy, load_model, save_model  # noqa: E402
+from r2et_blender.r2et.model_io import export_numpy, load_model, save_model  # noqa: E402
 from r2et_blender.core.types import Character, Motion  # noqa: E402
 
 J = S.NUM_JOINTS

@@ -16,12 +16,12 @@ torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
 from r2et_blender.core import methods  # noqa: E402
-from r2et_blender.core import model_io  # noqa: E402
+from r2et_blender.r2et import model_io  # noqa: E402
 from r2et_blender.core import skeleton as S  # noqa: E402
 from r2et_blender.core.body import shape_descriptor  # noqa: E402
 from r2et_blender.core.errors import R2ETError  # noqa: E402
 from r2et_blender.core.model import R2ET, Normalization, R2ETMethod, preset_config  # noqa: E402
-from r2et_blender.core.model_io import export_numpy  # noqa: E402
+from r2et_blender.r2et.model_io import export_numpy  # noqa: E402
 from r2et_blender.core.numpy_model import (  # noqa: E402
     NPZ_FORMAT_VERSION, NumpyR2ET, NumpyR2ETMethod, erf, register_numpy_methods, sinusoidal_encoding,
 )
@@ -475,7 +475,7 @@ def test_numpy_backend_never_imports_torch(cpu_model, tmp_path):
     assert proc.stdout.strip().startswith("ok")
     # Control: the guard does catch an import of torch (here through the torch backend).
     control = run(script.replace("import r2et_blender.core.numpy_model as nm",
-                                 "import r2et_blender.core.model_io"))
+                                 "import r2et_blender.r2et.model_io"))
     assert control.returncode != 0 and "blocked" in control.stderr, control.stdout + control.stderr
 
 
@@ -635,7 +635,7 @@ def test_files_without_the_contact_field_have_no_contact_inputs(tmp_path):
 
 
 def test_prefetched_contact_inputs_match_and_pass_errors_on():
-    from r2et_blender.core.r2et_inference import ContactInputs
+    from r2et_blender.r2et.inference import ContactInputs
 
     target, source = synthetic_character(), synthetic_character(seed=4, scale=1.0, arm=1.0)
     motion = synthetic_motion(12, seed=3, source=source)

@@ -47,7 +47,7 @@ def custom_model(installed_extension, random_r2et_npz, tmp_path):
     import torch
 
     from r2et_blender.core.model import R2ET, preset_config
-    from r2et_blender.core.model_io import save_model
+    from r2et_blender.r2et.model_io import save_model
 
     torch.manual_seed(3)
     model = R2ET(preset_config("cpu"))

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from r2et_blender.core import contact_features as CF
-from r2et_blender.core import kinematics, r2et_inference
+from r2et_blender.core import kinematics
+from r2et_blender.r2et import inference as r2et_inference
 from r2et_blender.core import quaternion as Q
 from r2et_blender.core import residual_checks as RC
 from r2et_blender.core import skeleton

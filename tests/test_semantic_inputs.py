@@ -11,7 +11,7 @@ from r2et_blender.core import quaternion as Q
 from r2et_blender.core import semantic_inputs as SI
 from r2et_blender.core.skeleton import PARENTS
 from r2et_blender.core.tpose import TPOSE_DIRECTIONS
-from r2et_blender.core.torch_ops import forward_kinematics, qmul
+from r2et_blender.r2et.torch_ops import forward_kinematics, qmul
 from r2et_blender.training.losses import semantic_matrix
 
 torch.set_num_threads(1)

@@ -3,7 +3,7 @@ import numpy as np
 
 from r2et_blender.core import quaternion as Q
 from r2et_blender.core import temporal
-from r2et_blender.core.r2et_inference import smooth_residual
+from r2et_blender.r2et.inference import smooth_residual
 
 
 def random_unit(rng, shape):

@@ -1,4 +1,4 @@
-"""Tests for r2et_blender.core.torch_ops: quaternions, FK, skinning and field sampling in torch."""
+"""Tests for r2et_blender.r2et.torch_ops: quaternions, FK, skinning and field sampling in torch."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +10,7 @@ torch.set_num_threads(1)
 from r2et_blender.core import body as B  # noqa: E402
 from r2et_blender.core import kinematics  # noqa: E402
 from r2et_blender.core import quaternion as Q  # noqa: E402
-from r2et_blender.core import torch_ops as T  # noqa: E402
+from r2et_blender.r2et import torch_ops as T  # noqa: E402
 from r2et_blender.core.skeleton import NUM_JOINTS  # noqa: E402
 
 from test_body import synthetic_body, synthetic_offsets  # noqa: E402

@@ -285,7 +285,7 @@ def pushed_pose(tpose=None, t=4):
 
 
 def Q_mul(a, b):
-    from r2et_blender.core.torch_ops import qmul
+    from r2et_blender.r2et.torch_ops import qmul
 
     return qmul(a, b)
 
@@ -444,7 +444,7 @@ class Stop(Exception):
 
 
 def test_training_run_resume_and_model_file(tmp_path, motions, train_chars, characters):
-    from r2et_blender.core.model_io import load_model
+    from r2et_blender.r2et.model_io import load_model
     from r2et_blender.core.types import Character, Motion
 
     cfg = tiny_config(model=dict(TINY_MODEL, dropout=0.2, shape_dropout=0.2))

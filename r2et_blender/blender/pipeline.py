@@ -92,7 +92,7 @@ def retarget_objects(source_obj, target_obj, method: str = "auto", *, fps: float
 def _infer(method_obj, motion, character, copy_extras: bool, report=None):
     """The method (bpy-free); ``report(done, total)`` per chunk of frames where it has chunks."""
     try:
-        method_obj.progress = report  # read by core.r2et_inference (R²ET); other methods ignore it
+        method_obj.progress = report  # read by r2et.inference (R²ET); other methods ignore it
     except AttributeError:
         pass
     result = method_obj.retarget(motion, character)

@@ -17,7 +17,7 @@ T-pose, one pair per body part (:data:`BODY_PARTS`: Hips, Spine, Spine1, Spine2,
   clamped to ``outside_cap`` beyond it, so that trilinear interpolation is accurate for every
   point closer than ``truncation``. The *sampled* attractive term is zeroed beyond ``truncation``
   (far points exert no pull; reference §3 "truncated to zero beyond about 20 cm"); that step is
-  done by the sampler (:class:`r2et_blender.core.torch_ops.FieldSampler`), not stored in the grid.
+  done by the sampler (:class:`r2et_blender.r2et.torch_ops.FieldSampler`), not stored in the grid.
 
 Each grid lives in its joint's T-pose frame. That frame is world-aligned and translated by the
 joint's T-pose position, so grid origins and hull vertices are stored in canonical T-pose

@@ -98,7 +98,7 @@ def pull_inputs_torch(q, offsets, features):
     (B, T, NUM_FEATURES) → (B, T, NUM_INPUTS), no gradient."""
     import torch
 
-    from .torch_ops import forward_kinematics, qrot
+    from ..r2et.torch_ops import forward_kinematics, qrot
 
     with torch.no_grad():
         offs = offsets[:, None].to(q.dtype)

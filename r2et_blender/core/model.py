@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .blend import BLEND_MODES, blend_coefficients, blend_factors, blend_numpy, reblend  # noqa: F401
-from .torch_ops import qmul, qnormalize
+from ..r2et.torch_ops import qmul, qnormalize
 
 from . import skeleton
 from .contact_features import NUM_FEATURES as NUM_CONTACT_FEATURES
@@ -793,7 +793,7 @@ class R2ET(nn.Module):
 # ============================================================================ retargeting method
 
 
-from .r2et_inference import DEFAULT_SMOOTHING_S, InferenceSettings, character_shape  # noqa: E402,F401  (re-exported)
+from ..r2et.inference import DEFAULT_SMOOTHING_S, InferenceSettings, character_shape  # noqa: E402,F401  (re-exported)
 
 
 class R2ETMethod(InferenceSettings):
@@ -826,7 +826,7 @@ class R2ETMethod(InferenceSettings):
 
     @classmethod
     def from_file(cls, path, **kwargs) -> "R2ETMethod":
-        from .model_io import load_model
+        from ..r2et.model_io import load_model
 
         model, _config, meta = load_model(path)
         return cls(model, meta=meta, **kwargs)
@@ -835,7 +835,7 @@ class R2ETMethod(InferenceSettings):
         return next(self.model.parameters()).device
 
     def retarget(self, motion: Motion, character: Character) -> RetargetResult:
-        from . import r2et_inference
+        from ..r2et import inference as r2et_inference
 
         model = self.model
         dev = self._device()
@@ -868,7 +868,7 @@ _LOADED: dict[tuple[str, float], tuple[R2ET, dict]] = {}
 
 def load_bundled(path) -> tuple[R2ET, dict]:
     """(model, meta) from a weights file, loaded once per file version (shared by the variants)."""
-    from .model_io import load_model
+    from ..r2et.model_io import load_model
 
     key = (os.path.abspath(os.fspath(path)), os.path.getmtime(path))
     if key not in _LOADED:
@@ -882,7 +882,7 @@ def register_r2et(path, **method_kwargs) -> None:
     """Register the method ``r2et`` with weights from ``path`` (loaded once, on first use; reloaded
     if the file changes)."""
     from . import methods
-    from .model_io import load_model
+    from ..r2et.model_io import load_model
 
     path = os.fspath(path)
 

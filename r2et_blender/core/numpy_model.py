@@ -1,5 +1,5 @@
 """Torch-free R²ET inference: the forward pass of :class:`r2et_blender.core.model.R2ET` (eval
-mode) in numpy, on the weights written by :func:`r2et_blender.core.model_io.export_numpy`.
+mode) in numpy, on the weights written by :func:`r2et_blender.r2et.model_io.export_numpy`.
 
 A stock Blender ships numpy but not torch; this backend lets the add-on run the bundled model
 there. It reproduces the torch modules exactly (see :mod:`r2et_blender.core.model`):
@@ -20,7 +20,7 @@ there. It reproduces the torch modules exactly (see :mod:`r2et_blender.core.mode
 The arithmetic runs in float32 by default, weights and activations, like the torch model (about
 twice as fast as float64; GELU's erf is then the float32 Abramowitz–Stegun form torch's CPU
 kernel uses, |error| ≤ 1.5e-7); the callers renormalise the output quaternions in float64
-(:func:`r2et_blender.core.r2et_inference.retarget`). ``dtype=np.float64`` reproduces a float64
+(:func:`r2et_blender.r2et.inference.retarget`). ``dtype=np.float64`` reproduces a float64
 torch model to rounding (~1e-12; Cephes erf). Frames are evaluated all at once (no per-frame
 loop).
 
@@ -40,7 +40,7 @@ import numpy as np
 from . import contact_features, contact_pull, semantic_inputs, skeleton
 from .blend import blend_coefficients, blend_numpy
 from .errors import R2ETError
-from .r2et_inference import DEFAULT_SMOOTHING_S, InferenceSettings
+from ..r2et.inference import DEFAULT_SMOOTHING_S, InferenceSettings
 from .types import Character, Motion, RetargetResult
 
 __all__ = [
@@ -57,7 +57,7 @@ __all__ = [
 
 NUM_JOINTS = skeleton.NUM_JOINTS
 NPZ_FORMAT_VERSION = 1
-"""Must equal :data:`r2et_blender.core.model_io.NPZ_FORMAT_VERSION` (checked by the tests)."""
+"""Must equal :data:`r2et_blender.r2et.model_io.NPZ_FORMAT_VERSION` (checked by the tests)."""
 
 SHAPE_JOINT_ORDER: tuple[int, ...] = tuple(j for limb in skeleton.LIMB_JOINTS.values() for j in limb)
 _NORM_PREFIX = "normalization."
@@ -384,7 +384,7 @@ class NumpyR2ET:
 
     @classmethod
     def load(cls, path_npz, dtype=np.float32) -> "NumpyR2ET":
-        """Read an ``.npz`` written by :func:`r2et_blender.core.model_io.export_numpy`.
+        """Read an ``.npz`` written by :func:`r2et_blender.r2et.model_io.export_numpy`.
 
         Raises :class:`R2ETError` with a one-line message when the file is missing, unreadable,
         of another format version, or when its arrays do not match its config.
@@ -654,7 +654,7 @@ def _validate(name: str, config: Mapping[str, Any], arrays: Mapping[str, np.ndar
 # ============================================================================ retargeting method
 
 
-from .r2et_inference import character_shape  # noqa: E402,F401  (re-exported)
+from ..r2et.inference import character_shape  # noqa: E402,F401  (re-exported)
 
 
 class NumpyR2ETMethod(InferenceSettings):
@@ -685,7 +685,7 @@ class NumpyR2ETMethod(InferenceSettings):
         return cls(NumpyR2ET.load(path, dtype=dtype), **kwargs)
 
     def retarget(self, motion: Motion, character: Character) -> RetargetResult:
-        from . import r2et_inference
+        from ..r2et import inference as r2et_inference
 
         model = self.model
 

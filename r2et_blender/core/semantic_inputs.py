@@ -112,7 +112,7 @@ def semantic_inputs_torch(q, offsets_src, offsets_tgt):
     (no gradient is kept: the inputs depend on the data only)."""
     import torch
 
-    from .torch_ops import forward_kinematics, qrot
+    from ..r2et.torch_ops import forward_kinematics, qrot
 
     with torch.no_grad():
         offs_a = offsets_src[:, None].to(q.dtype)

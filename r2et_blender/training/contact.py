@@ -13,7 +13,7 @@ import torch
 
 from ..core import contact_features as CF
 from ..core import skeleton
-from ..core.torch_ops import forward_kinematics, quat_to_matrix
+from ..r2et.torch_ops import forward_kinematics, quat_to_matrix
 
 __all__ = ["TorchContactGeometry", "region_distances", "batch_features"]
 

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from ..core import body, kinematics, skeleton
-from ..core.torch_ops import FieldSampler
+from ..r2et.torch_ops import FieldSampler
 from .config import LIMBS
 
 __all__ = ["MotionData", "TrainCharacter", "Batch", "BatchSampler", "load_motion_data", "load_characters",

@@ -40,7 +40,7 @@ import torch.nn.functional as F
 
 from ..core import skeleton
 from ..core.model import blend, quat_mul
-from ..core.torch_ops import forward_kinematics, qrot, skin
+from ..r2et.torch_ops import forward_kinematics, qrot, skin
 from ..core.tpose import TPOSE_DIRECTIONS
 from .config import LIMBS
 from .data import HAND_JOINTS, Batch, TrainCharacter

@@ -140,7 +140,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--note", default=None, help="a provenance line for the card (how these weights were made)")
     args = ap.parse_args(argv)
-    from ..core.model_io import load_model
+    from ..r2et.model_io import load_model
 
     model, config, meta = load_model(args.weights)
     results = json.loads(args.bench.read_text()) if args.bench else None

@@ -14,7 +14,7 @@ import torch
 
 from ..core import skeleton as S
 from ..core.methods import Copy
-from ..core.torch_ops import forward_kinematics, qmul, qnormalize, skin
+from ..r2et.torch_ops import forward_kinematics, qmul, qnormalize, skin
 from ..core.types import Character, Motion, RetargetResult
 from ..dataset.characters import tensors_from_character
 from .data import TrainCharacter

@@ -14,8 +14,8 @@ Output folder (``--out``): ``config.json`` (the :class:`TrainConfig`), ``checkpo
 epoch: model, discriminator, optimisers, schedulers, RNG states, progress; written atomically,
 with ``checkpoint.json`` beside it), ``stage1.pt`` (the end of stage 1), ``losses.csv`` (one row
 per step), ``curves.png`` (updated every epoch), and at the end ``final.pt`` (model file,
-:func:`r2et_blender.core.model_io.save_model`) and ``final.npz``
-(:func:`~r2et_blender.core.model_io.export_numpy`).
+:func:`r2et_blender.r2et.model_io.save_model`) and ``final.npz``
+(:func:`~r2et_blender.r2et.model_io.export_numpy`).
 
 Reproducibility: the initial weights come from ``torch.manual_seed(seed)``; each epoch reseeds
 torch and builds its numpy Generator from ``(seed, stage, epoch)``, so the batches, vertex
@@ -545,7 +545,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ the end
     def _finish(self) -> Path:
-        from ..core.model_io import export_numpy, save_model
+        from ..r2et.model_io import export_numpy, save_model
 
         cfg = self.config
         meta = {

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from .errors import R2ETError
-from .model import R2ET, Normalization, R2ETConfig
+from ..core.errors import R2ETError
+from ..core.model import R2ET, Normalization, R2ETConfig
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "save_model", "load_model", "export_numpy", "NPZ_FORMAT_VERSION"]
 
@@ -124,7 +124,7 @@ def _check_state(path: Path, model: R2ET, state: dict) -> None:
     wrong = sorted(k for k in set(expected) & set(state)
                    if not torch.is_tensor(state[k]) or tuple(state[k].shape) != tuple(expected[k].shape))
     if missing or unexpected or wrong:
-        from .numpy_model import weights_mismatch
+        from ..core.numpy_model import weights_mismatch
 
         raise R2ETError(weights_mismatch(path.name, missing, unexpected, wrong))
 

@@ -10,12 +10,12 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from . import canonical, residual_checks
-from . import quaternion as Q
-from . import skeleton, temporal
-from .blend import blend_coefficients, blend_numpy
-from .root_motion import facing_relative, with_facing
-from .types import Character, Motion, RetargetResult
+from ..core import canonical, residual_checks
+from ..core import quaternion as Q
+from ..core import skeleton, temporal
+from ..core.blend import blend_coefficients, blend_numpy
+from ..core.root_motion import facing_relative, with_facing
+from ..core.types import Character, Motion, RetargetResult
 
 NUM_JOINTS = skeleton.NUM_JOINTS
 DEFAULT_SMOOTHING_S = 0.05
@@ -43,7 +43,7 @@ class InferenceSettings:
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
                        checks: bool = True) -> None:
-        from .contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
+        from ..core.contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
 
         self.strength = float(strength)
         self.guard = bool(guard)
@@ -68,7 +68,7 @@ def character_shape(character: Character) -> np.ndarray:
     without a mesh."""
     if not character.has_mesh:
         return np.zeros((NUM_JOINTS, 3))
-    from .body import shape_descriptor
+    from ..core.body import shape_descriptor
 
     return np.asarray(shape_descriptor(character.vertices, character.weights), dtype=np.float64)
 
@@ -95,7 +95,7 @@ def contact_geometry(character: Character):
     identity cannot be reused by other arrays while its entry lives)."""
     if not character.has_mesh:
         return None
-    from . import contact_features
+    from ..core import contact_features
 
     arrays = (character.vertices, character.weights, character.offsets)
     key = tuple(id(a) for a in arrays)
@@ -156,7 +156,7 @@ class ContactInputs:
             if geo is None:
                 self._source = (None, 1.0)
             else:
-                from . import contact_features
+                from ..core import contact_features
 
                 self._source = (contact_features.region_distances(geo, self.q_source, contact_features.SOURCE_REGIONS)[0],
                                 geo.height)
@@ -171,7 +171,7 @@ class ContactInputs:
     def chunk(self, start: int) -> Callable[[np.ndarray], np.ndarray]:
         """The features function of the chunk that starts at frame ``start``."""
         def features(q_sem) -> np.ndarray:
-            from . import contact_features
+            from ..core import contact_features
 
             self._wait()
             q = np.asarray(q_sem, dtype=np.float64)
@@ -195,12 +195,12 @@ def check_skeleton(motion: Motion, character: Character, geo, q_copy: np.ndarray
     no arm deeper in the body than Copy had it (:func:`.contact_guard.guard_shape` with Copy as
     the base). Returns (q^γ, choice, Copy's region distances or None, the arms' guard scale or
     None)."""
-    from .contact_guard import guard_shape
+    from ..core.contact_guard import guard_shape
 
     q, choice = residual_checks.select_skeleton_residual(q_copy, q_sem, motion.offsets, character.offsets, planted)
     if geo is None:
         return q, choice, None, None
-    from . import contact_features
+    from ..core import contact_features
 
     d_copy = contact_features.region_distances(geo, q_copy)[0]
     q, report = guard_shape(geo, q_copy, q, dist_sem=d_copy)
@@ -230,8 +230,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     Order: ΔF_s on all frames → its residual smoothed → the skeleton check → ΔF_g and F_w on the
     checked q^γ → their residual and gate smoothed → the shape check → the contact step → the
     contact guard → the blend."""
-    from . import contact_features as CF
-    from .methods import scaled_root_trajectory
+    from ..core import contact_features as CF
+    from ..core.methods import scaled_root_trajectory
 
     original_motion, original_character = motion, character
     motion, character = canonical.motion(motion), canonical.character(character)
@@ -301,13 +301,13 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
     step_weight = None
     if getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
-        from .contact_step import contact_step
+        from ..core.contact_step import contact_step
 
         q_shape, step_report = contact_step(geo, q_shape, source_dist)
         step_weight = step_report.weight
     guard_scale = None
     if getattr(method, "guard", False) and geo is not None:
-        from .contact_guard import guard_shape
+        from ..core.contact_guard import guard_shape
 
         # the shape correction takes no arm deeper than q^γ had it nor, with the checks, Copy
         ref = dist_sem if dist_copy is None else np.maximum(dist_sem, dist_copy)

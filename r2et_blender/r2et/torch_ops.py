@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from . import skeleton
+from ..core import skeleton
 
 __all__ = [
     "qmul",
@@ -197,7 +197,7 @@ class FieldSampler(torch.nn.Module):
     def __init__(self, fields, dtype: torch.dtype = torch.float32, device=None):
         super().__init__()
         if not hasattr(fields, "joints"):
-            from .body import load
+            from ..core.body import load
             fields = load(fields)  # a dict of arrays from body.save / np.load
         kw = dict(dtype=dtype, device=device)
         self.truncation = float(fields.truncation)
