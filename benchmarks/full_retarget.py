@@ -43,6 +43,7 @@ from r2et_blender.blender import file_io, key_writer, pipeline, scene_reader  # 
 from r2et_blender.core import methods  # noqa: E402
 from r2et_blender.core.demo_motion import demo_motion  # noqa: E402
 from r2et_blender.core.types import Motion  # noqa: E402
+from r2et_blender.r2et import variants  # noqa: E402
 
 CHARACTERS = ROOT / "assets" / "characters"
 STAGES = ("checks", "read", "bodies", "infer", "readout", "write")
@@ -135,10 +136,10 @@ def build_scene(source: str, target: str, frames: int, target_vertices: int = 0)
 
 def r2et_weights() -> tuple[Path | None, str]:
     """The bundled ``r2et_cpu.pt`` (None when none ships) and how the header names the weights."""
-    pt = methods._bundled(methods.BUNDLED_WEIGHTS)
+    pt = variants.bundled(variants.BUNDLED_WEIGHTS)
     if pt is not None:
         return pt, f"R²ET weights: bundled {pt.relative_to(ROOT) if pt.is_relative_to(ROOT) else pt}"
-    return None, (f"R²ET weights are RANDOM (no bundled {methods.BUNDLED_WEIGHTS}; cpu preset, untrained): "
+    return None, (f"R²ET weights are RANDOM (no bundled {variants.BUNDLED_WEIGHTS}; cpu preset, untrained): "
                   "speed only, not quality")
 
 
@@ -148,9 +149,11 @@ def register_r2et(backend: str, workdir: Path) -> str:
     cpu-preset network; returns a description."""
     import torch
 
-    from r2et_blender.core.model import R2ET, R2ETMethod, preset_config
+    from r2et_blender.r2et.config import preset_config
+    from r2et_blender.r2et.methods import NumpyR2ETMethod, R2ETMethod
     from r2et_blender.r2et.model_io import export_numpy, load_model
-    from r2et_blender.core.numpy_model import NumpyR2ET, NumpyR2ETMethod
+    from r2et_blender.r2et.numpy_networks import NumpyR2ET
+    from r2et_blender.r2et.torch_model import R2ET
 
     pt, _ = r2et_weights()
     if pt is not None:
@@ -164,7 +167,7 @@ def register_r2et(backend: str, workdir: Path) -> str:
     if backend == "torch":
         methods.register_method("r2et", lambda: R2ETMethod(model))
         return f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), {n:,} parameters ({label})"
-    npz = methods._bundled(methods.BUNDLED_NUMPY_WEIGHTS) if pt is not None else None
+    npz = variants.bundled(variants.BUNDLED_NUMPY_WEIGHTS) if pt is not None else None
     if npz is None:
         npz = export_numpy(workdir / f"{label.removesuffix('.pt')}.npz", model)
     net = NumpyR2ET.load(npz)

@@ -28,7 +28,9 @@ REPO = Path(__file__).resolve().parents[1]
 def load(path: Path):
     import torch
 
-    from r2et_blender.core.model import R2ET, Normalization, R2ETConfig
+    from r2et_blender.r2et.config import R2ETConfig
+    from r2et_blender.r2et.torch_model import R2ET
+    from r2et_blender.r2et.torch_networks import Normalization
     from r2et_blender.r2et.model_io import load_model
 
     if path.name.startswith("final") or path.parent.name == "models":
@@ -45,8 +47,8 @@ def skeleton_probe(model, chars, windows) -> None:
 
     from r2et_blender.core import kinematics, metrics
     from r2et_blender.core.methods import Copy
-    from r2et_blender.core.model import R2ETMethod
     from r2et_blender.core.types import Motion
+    from r2et_blender.r2et.methods import R2ETMethod
 
     copy, wogw = Copy(), R2ETMethod(model, strength=0.0)
     pairs = [(a, b) for a in chars for b in chars if a is not b]
@@ -95,7 +97,7 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     from r2et_blender.bench import cli, runner
-    from r2et_blender.core.model import R2ETMethod
+    from r2et_blender.r2et.methods import R2ETMethod
 
     model = load(args.weights)
     chars = cli.load_file_characters(cli.bundled_characters(args.split))

@@ -17,10 +17,9 @@ from pathlib import Path
 from typing import Sequence
 
 from .cli_balance import BalanceSpec, apply_balance, parse_balance  # noqa: F401  (BalanceSpec re-exported)
+from .r2et.variants import BACKENDS, R2ET_VARIANTS, check_weights_file
 
 FORMATS = ("blend", "fbx", "glb", "bvh")
-BACKENDS = ("auto", "torch", "numpy")
-"""R²ET backends (``core.methods.BACKENDS``; repeated here so that ``--help`` imports nothing heavy)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -144,11 +143,11 @@ def _set_backend(backend: str | None, weights: Path | None, method: str) -> None
     backend = backend or "auto"
     if weights is not None:
         try:
-            methods.check_weights_file(weights, backend)
+            check_weights_file(weights, backend)
         except R2ETError as exc:
             raise ValueError(f"--weights: {exc}") from None
     got = methods.set_backend(backend, weights_file=weights)
-    if got is None and method in methods.R2ET_VARIANTS:
+    if got is None and method in R2ET_VARIANTS:
         raise ValueError(f"no R²ET weights for the {backend} backend; give them with --weights")
 
 
@@ -168,7 +167,7 @@ def _options(args: argparse.Namespace):
     from .blender import file_io
     from .core import input_checks
     from .core.mapping import BoneMapping
-    from .core.methods import R2ET_VARIANTS, get_method, resolve_method
+    from .core.methods import get_method, resolve_method
 
     fps = input_checks.check_fps(args.fps)
     spec = parse_balance(args.balance, args.strength)

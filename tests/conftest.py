@@ -149,7 +149,8 @@ def random_r2et_npz(tmp_path_factory) -> Path:
     needed for tests of the add-on's plumbing)."""
     torch = pytest.importorskip("torch")
     torch.set_num_threads(1)
-    from r2et_blender.core.model import R2ET, preset_config
+    from r2et_blender.r2et.config import preset_config
+    from r2et_blender.r2et.torch_model import R2ET
     from r2et_blender.r2et.model_io import export_numpy
 
     torch.manual_seed(0)

@@ -132,8 +132,10 @@ def test_optim_baseline_improves_on_copy(bench_inputs):
 
 
 def test_method_registry_without_weights_offers_copy_and_optim():
+    from r2et_blender.bench import runner
     from r2et_blender.core import methods
 
+    runner.register_tool_methods()  # the benchmark's own baseline, never the add-on's
     names = methods.available_methods()
     assert {"copy", "copy_raw_root", "optim"} <= set(names)
     chosen, note = methods.resolve_method("auto")

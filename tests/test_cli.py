@@ -478,10 +478,8 @@ def test_balance_json_applies(balance_runs):
 
 
 def test_balance_errors_are_one_line_and_write_nothing(inputs, random_r2et_npz, tmp_path, capsys):
-    from r2et_blender import cli
     from r2et_blender.core import methods
 
-    assert cli.BACKENDS == methods.BACKENDS
     specs = tmp_path / "specs"
     specs.mkdir()
 

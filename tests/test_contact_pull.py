@@ -11,6 +11,7 @@ from r2et_blender.core import contact_pull as CP
 from r2et_blender.core import kinematics
 from r2et_blender.core import quaternion as Q
 from r2et_blender.core.tpose import TPOSE_DIRECTIONS
+from r2et_blender.r2et.torch_inputs import pull_inputs_torch
 
 torch.set_num_threads(1)
 NR = len(CF.REGIONS)
@@ -72,7 +73,7 @@ def test_torch_matches_numpy():
     q = _expmap(rng.normal(scale=0.6, size=(3, 5, 22, 3)))
     feats = _features(rng, (3, 5))
     ref = CP.pull_inputs(q, offs, feats)
-    got = CP.pull_inputs_torch(torch.as_tensor(q), torch.as_tensor(offs), torch.as_tensor(feats)).numpy()
+    got = pull_inputs_torch(torch.as_tensor(q), torch.as_tensor(offs), torch.as_tensor(feats)).numpy()
     assert got.shape == (3, 5, CP.NUM_INPUTS)
     np.testing.assert_allclose(got, ref, atol=1e-10)
 

@@ -39,8 +39,10 @@ def character_files(tmp_path_factory):
 def no_r2et(monkeypatch):
     """As on a machine without R²ET weights (whatever ships in models/)."""
     from r2et_blender.core import methods
+    from r2et_blender.r2et.variants import R2ET_VARIANTS
 
-    for name in methods.R2ET_VARIANTS:
+    methods.available_methods()  # R²ET registers on the registry's first use
+    for name in R2ET_VARIANTS:
         monkeypatch.delitem(methods._REGISTRY, name, raising=False)
 
 

@@ -11,7 +11,7 @@ from r2et_blender.core import canonical
 from r2et_blender.core import quaternion as Q
 from r2et_blender.core import skeleton
 from r2et_blender.core.demo_motion import demo_motion
-from r2et_blender.core.numpy_model import NumpyR2ETMethod
+from r2et_blender.r2et.methods import NumpyR2ETMethod
 from r2et_blender.core.root_motion import yaw_quaternion
 from r2et_blender.core.types import Character, Motion
 from r2et_blender.training.synthetic import synthetic_character

@@ -1,6 +1,6 @@
 """The modal ``r2et.retarget`` (what ``invoke`` starts from the UI) and its undo step.
 
-Headless, no event loop runs: the state machine (``blender.progress.RetargetJob``) and the
+Headless, no event loop runs: the state machine (``blender.pipeline.RetargetJob``) and the
 operator's modal handler (``operators.retarget.start_modal`` / ``modal_step``, which
 ``R2ET_OT_retarget.invoke`` / ``.modal`` call) are driven directly with stand-in events. A
 cancelled run — at any step, in the middle of reading the action or of inference — must leave the
@@ -165,13 +165,13 @@ def random_r2et(installed_extension, tmp_path):
     exported by the dev package's torch model), small chunks so inference reports progress."""
     import torch
 
-    from r2et_blender.core.model import R2ET, preset_config
+    from r2et_blender.r2et.config import preset_config
+    from r2et_blender.r2et.torch_model import R2ET
     from r2et_blender.r2et.model_io import export_numpy
 
     torch.manual_seed(0)
     path = export_numpy(tmp_path / "random.npz", R2ET(preset_config("cpu")).eval())
-    numpy_model = _ext(installed_extension, "core.numpy_model")
-    numpy_model.register_numpy_methods(path, chunk_frames=64)
+    _ext(installed_extension, "core.methods").set_backend("numpy", path, chunk_frames=64)
     yield "r2et"
     _ext(installed_extension, "core.methods").set_backend("auto")  # back to: no weights
 
@@ -182,10 +182,9 @@ def random_r2et(installed_extension, tmp_path):
 def test_job_gives_what_execute_gives(scene, installed_extension):
     import bpy
 
-    progress = _ext(installed_extension, "blender.progress")
     pipeline = _ext(installed_extension, "blender.pipeline")
     src, tgt = _pair()
-    job = progress.RetargetJob(src, tgt, method="copy", threaded=True)
+    job = pipeline.RetargetJob(src, tgt, method="copy", threaded=True)
     seen = []
     while job.step() == "RUNNING":
         seen.append(job.progress)
@@ -205,9 +204,9 @@ def test_job_gives_what_execute_gives(scene, installed_extension):
 
 
 def test_cancel_at_every_step_changes_nothing(scene, installed_extension):
-    progress = _ext(installed_extension, "blender.progress")
+    pipeline = _ext(installed_extension, "blender.pipeline")
     src, tgt = _pair()
-    full = progress.RetargetJob(src, tgt, method="copy", threaded=False)
+    full = pipeline.RetargetJob(src, tgt, method="copy", threaded=False)
     before = _snapshot()
     n = 0
     while full.step() == "RUNNING":
@@ -225,7 +224,7 @@ def test_cancel_at_every_step_changes_nothing(scene, installed_extension):
     bpy.data.actions["TgtOld"].use_fake_user = False
     before = _snapshot()
     for k in range(n + 1):
-        job = progress.RetargetJob(src, tgt, method="copy", threaded=False)
+        job = pipeline.RetargetJob(src, tgt, method="copy", threaded=False)
         for _ in range(k):
             assert job.step() == "RUNNING"
         assert job.cancel() is True and job.state == "CANCELLED"
@@ -257,14 +256,14 @@ def _gated_method(copy_cls, chunks=4):
 
 
 def test_cancel_during_inference_stops_the_worker(scene, installed_extension):
-    progress = _ext(installed_extension, "blender.progress")
+    pipeline = _ext(installed_extension, "blender.pipeline")
     methods = _ext(installed_extension, "core.methods")
     gated, release, finished = _gated_method(methods.Copy)
     methods.register_method("gated", gated)
     try:
         src, tgt = _pair()
         before = _snapshot()
-        job = progress.RetargetJob(src, tgt, method="gated", threaded=True)
+        job = pipeline.RetargetJob(src, tgt, method="gated", threaded=True)
         deadline = time.monotonic() + 20
         while not (job.progress.stage == "infer" and job.progress.done > 0):
             assert job.step() == "RUNNING" and time.monotonic() < deadline
@@ -283,7 +282,7 @@ def test_cancel_during_inference_stops_the_worker(scene, installed_extension):
 
 
 def test_failure_in_the_worker_is_one_line_and_changes_nothing(scene, installed_extension):
-    progress = _ext(installed_extension, "blender.progress")
+    pipeline = _ext(installed_extension, "blender.pipeline")
     errors = _ext(installed_extension, "core.errors")
 
     class Broken:
@@ -303,7 +302,7 @@ def test_failure_in_the_worker_is_one_line_and_changes_nothing(scene, installed_
         before = _snapshot()
         for name, expect in (("broken", "the network is on strike"),
                              ("crashing", "Retarget failed: ZeroDivisionError: division by zero")):
-            job = progress.RetargetJob(src, tgt, method=name, threaded=True)
+            job = pipeline.RetargetJob(src, tgt, method=name, threaded=True)
             while job.step() == "RUNNING":
                 pass
             assert job.state == "FAILED" and job.error == expect
@@ -320,7 +319,6 @@ def test_r2et_inference_reports_chunks(scene, installed_extension, random_r2et):
     import bpy
 
     pipeline = _ext(installed_extension, "blender.pipeline")
-    progress = _ext(installed_extension, "blender.progress")
     src, tgt = _pair()
     seen = []
     report = pipeline.retarget_objects(src, tgt, method=random_r2et, progress=seen.append)
@@ -329,13 +327,13 @@ def test_r2et_inference_reports_chunks(scene, installed_extension, random_r2et):
     ends = [min(k, FRAMES) for k in range(64, FRAMES + 64, 64)]  # the skeleton stage, then the shape stage
     chunks = [(e // 2, FRAMES) for e in ends] + [((FRAMES + e) // 2, FRAMES) for e in ends]
     assert infer[:len(chunks)] == chunks, infer
-    job = progress.RetargetJob(src, tgt, method=random_r2et, threaded=True)
+    job = pipeline.RetargetJob(src, tgt, method=random_r2et, threaded=True)
     job.run()
     assert _same_keys(bpy.data.actions[job.report.action], bpy.data.actions[report.action])
 
     # Cancel once inference has started (whatever chunk it is at): nothing changes.
     before = _snapshot()
-    job = progress.RetargetJob(src, tgt, method=random_r2et, threaded=True)
+    job = pipeline.RetargetJob(src, tgt, method=random_r2et, threaded=True)
     while job.progress.stage != "infer":
         assert job.step() == "RUNNING"
     job.cancel()

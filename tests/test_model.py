@@ -1,4 +1,5 @@
-"""Tests of the R²ET networks (r2et_blender.core.model) and their files (core.model_io)."""
+"""Tests of the R²ET networks (r2et_blender.r2et: config, torch networks and model, methods) and
+their files (r2et.model_io)."""
 from __future__ import annotations
 
 import json
@@ -15,11 +16,13 @@ from r2et_blender.core import methods  # noqa: E402
 from r2et_blender.core import quaternion as Q  # noqa: E402
 from r2et_blender.core import skeleton as S  # noqa: E402
 from r2et_blender.core.errors import R2ETError  # noqa: E402
-from r2et_blender.core.model import (  # noqa: E402
-    PRESETS, R2ET, SHAPE_JOINT_ORDER, Discriminator, Normalization, R2ETConfig, R2ETMethod,
-    blend, blend_numpy, count_parameters, discriminator_features, preset_config, quat_mul,
-    reblend, register_r2et,
-)
+from r2et_blender.core.blend import blend_numpy, reblend  # noqa: E402
+from r2et_blender.r2et.config import PRESETS, SHAPE_JOINT_ORDER, R2ETConfig, preset_config  # noqa: E402
+from r2et_blender.r2et.methods import R2ETMethod  # noqa: E402
+from r2et_blender.r2et.torch_model import R2ET, blend  # noqa: E402
+from r2et_blender.r2et.torch_networks import Normalization, count_parameters  # noqa: E402
+from r2et_blender.r2et.torch_ops import qmul  # noqa: E402
+from r2et_blender.training.discriminator import Discriminator, discriminator_features  # noqa: E402
 from r2et_blender.r2et.model_io import export_numpy, load_model, save_model  # noqa: E402
 from r2et_blender.core.types import Character, Motion  # noqa: E402
 
@@ -216,7 +219,7 @@ def test_residuals_composed_on_the_right():
         out = model(q, ga, gb, pa, pb)
     qa = q.double().numpy()
     right = Q.multiply(qa, dq_s)
-    assert np.allclose(quat_mul(q.double(), torch.tensor(dq_s)).numpy(), right, atol=1e-12)
+    assert np.allclose(qmul(q.double(), torch.tensor(dq_s)).numpy(), right, atol=1e-12)
     left = Q.multiply(dq_s, qa)
     assert np.allclose(out.q_sem.numpy(), right, atol=1e-6)
     assert not np.allclose(out.q_sem.numpy(), left, atol=1e-3)
@@ -509,7 +512,7 @@ def test_method_without_mesh_and_registration(tmp_path, body_module):
     path = save_model(tmp_path / "r2et.pt", model, meta={"licence": "test"})
     saved = dict(methods._REGISTRY)
     try:
-        register_r2et(path)
+        assert methods.set_backend("torch", path) == "torch"
         method = methods.get_method("r2et")
         assert method.label == "R²ET" and method.meta == {"licence": "test"}
         assert methods.resolve_method("auto")[0] == "r2et"

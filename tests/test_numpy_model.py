@@ -1,4 +1,4 @@
-"""The torch-free R²ET backend (r2et_blender.core.numpy_model) against the torch model."""
+"""The torch-free R²ET backend (r2et_blender.r2et.numpy_networks) against the torch model."""
 from __future__ import annotations
 
 import copy
@@ -20,11 +20,14 @@ from r2et_blender.r2et import model_io  # noqa: E402
 from r2et_blender.core import skeleton as S  # noqa: E402
 from r2et_blender.core.body import shape_descriptor  # noqa: E402
 from r2et_blender.core.errors import R2ETError  # noqa: E402
-from r2et_blender.core.model import R2ET, Normalization, R2ETMethod, preset_config  # noqa: E402
+from r2et_blender.r2et import variants  # noqa: E402
+from r2et_blender.r2et.config import preset_config  # noqa: E402
+from r2et_blender.r2et.methods import NumpyR2ETMethod, R2ETMethod  # noqa: E402
 from r2et_blender.r2et.model_io import export_numpy  # noqa: E402
-from r2et_blender.core.numpy_model import (  # noqa: E402
-    NPZ_FORMAT_VERSION, NumpyR2ET, NumpyR2ETMethod, erf, register_numpy_methods, sinusoidal_encoding,
-)
+from r2et_blender.r2et.numerics import erf, sinusoidal_encoding  # noqa: E402
+from r2et_blender.r2et.numpy_networks import NumpyR2ET  # noqa: E402
+from r2et_blender.r2et.torch_model import R2ET  # noqa: E402
+from r2et_blender.r2et.torch_networks import Normalization  # noqa: E402
 from r2et_blender.core.types import Character, Motion  # noqa: E402
 
 J = S.NUM_JOINTS
@@ -152,10 +155,10 @@ def test_erf_and_positional_encoding():
     x = np.concatenate([np.linspace(-7, 7, 4001), [0.0, -0.0, 1.0, -1.0, 6.0, -6.0, 30.0, -30.0]])
     ref = np.array([math.erf(v) for v in x])
     assert np.abs(erf(x) - ref).max() < 1e-15
-    from r2et_blender.core.model import sinusoidal_encoding as torch_pe
+    from r2et_blender.r2et.torch_networks import SkeletonAwareModule
 
-    assert np.array_equal(sinusoidal_encoding(J, 256), torch_pe(J, 256).numpy())
-    assert NPZ_FORMAT_VERSION == model_io.NPZ_FORMAT_VERSION
+    pe = SkeletonAwareModule(preset_config("cpu")).positional
+    assert np.array_equal(sinusoidal_encoding(J, pe.shape[1]), pe.numpy())
 
 
 # ----------------------------------------------------------------------------- forward pass
@@ -193,7 +196,7 @@ def test_forward_matches_torch_cpu_preset(cpu_model):
 def test_float32_gelu():
     """The float32 GELU (A&S erf, torch's CPU form) against the exact one: Φ within 3e-7
     (A&S's 0.75e-7 plus float32 rounding), everywhere (tails included)."""
-    from r2et_blender.core.numpy_model import gelu
+    from r2et_blender.r2et.numerics import gelu
 
     x32 = np.concatenate([np.linspace(-12, 12, 100001), [0.0, -0.0, 1e-30, -1e-30, 40.0, -40.0, -1e4]]
                          ).astype(np.float32)
@@ -249,11 +252,11 @@ def _bundled(name: str) -> Path | None:
 def test_bundled_model_agrees(tmp_path):
     """The shipped weights: the numpy backend matches the torch one within 1e-5, and a shipped
     .npz holds exactly the .pt's weights (not a stale export)."""
-    pt = _bundled(methods.BUNDLED_WEIGHTS)
+    pt = _bundled(variants.BUNDLED_WEIGHTS)
     if pt is None:
-        pytest.skip(f"no bundled {methods.BUNDLED_WEIGHTS}")
+        pytest.skip(f"no bundled {variants.BUNDLED_WEIGHTS}")
     model, _config, _meta = model_io.load_model(pt)
-    shipped = _bundled(Path(methods.BUNDLED_WEIGHTS).with_suffix(".npz").name)
+    shipped = _bundled(Path(variants.BUNDLED_WEIGHTS).with_suffix(".npz").name)
     exported = export_numpy(tmp_path / "bundled.npz", model)
     if shipped is not None:
         with np.load(shipped, allow_pickle=False) as a, np.load(exported, allow_pickle=False) as b:
@@ -312,8 +315,8 @@ def test_register_numpy_methods(cpu_model):
     motion, target = synthetic_motion(10), synthetic_character()
     saved = dict(methods._REGISTRY)
     try:
-        register_numpy_methods(path)
-        got = {name: methods.get_method(name) for name in methods.R2ET_VARIANTS}
+        assert methods.set_backend("numpy", path) == "numpy"
+        got = {name: methods.get_method(name) for name in variants.R2ET_VARIANTS}
         assert all(isinstance(m, NumpyR2ETMethod) for m in got.values())
         assert got["r2et"].model is got["r2et_wo_w"].model  # loaded once
         assert got["r2et_wo_gw"].label == "R²ET w/o shape & gate"
@@ -425,13 +428,13 @@ def test_numpy_backend_never_imports_torch(cpu_model, tmp_path):
         sys.path.insert(0, {str(REPO)!r})
         sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})
         import numpy as np
-        import r2et_blender.core.numpy_model as nm
+        import r2et_blender.r2et.numpy_networks as nm
         assert "torch" not in sys.modules
         net = nm.NumpyR2ET.load({str(cpu_model[1])!r})
         q = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (1, 3, 22, 1))
         out = net.forward(q, np.ones((1, 22, 3)), np.ones((1, 22, 3)), np.zeros((1, 22, 3)), np.zeros((1, 22, 3)))
         from r2et_blender.core import methods
-        nm.register_numpy_methods({str(cpu_model[1])!r})
+        methods.set_backend("numpy", {str(cpu_model[1])!r})
         from test_numpy_model_helpers import motion_and_character
         motion, character = motion_and_character()
         res = methods.get_method("r2et").retarget(motion, character)
@@ -474,7 +477,7 @@ def test_numpy_backend_never_imports_torch(cpu_model, tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.strip().startswith("ok")
     # Control: the guard does catch an import of torch (here through the torch backend).
-    control = run(script.replace("import r2et_blender.core.numpy_model as nm",
+    control = run(script.replace("import r2et_blender.r2et.numpy_networks as nm",
                                  "import r2et_blender.r2et.model_io"))
     assert control.returncode != 0 and "blocked" in control.stderr, control.stdout + control.stderr
 

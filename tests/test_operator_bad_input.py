@@ -46,7 +46,8 @@ def custom_model(installed_extension, random_r2et_npz, tmp_path):
     import bpy
     import torch
 
-    from r2et_blender.core.model import R2ET, preset_config
+    from r2et_blender.r2et.config import preset_config
+    from r2et_blender.r2et.torch_model import R2ET
     from r2et_blender.r2et.model_io import save_model
 
     torch.manual_seed(3)
@@ -65,24 +66,18 @@ def custom_model(installed_extension, random_r2et_npz, tmp_path):
 
 
 def test_custom_pt_reaches_every_variant(installed_extension, custom_model):
-    """Every R²ET variant (the one table, ``core.methods.VARIANTS``) runs the preferences' .pt."""
+    """Every R²ET variant (the one table, ``r2et.variants.VARIANTS``) runs the preferences' .pt."""
     import bpy
     import torch
 
     methods = _ext(installed_extension, "core.methods")
+    variants = _ext(installed_extension, "r2et.variants")
     _ext(installed_extension, "blender.preferences").apply(bpy.context)
     want = {k: v for k, v in custom_model.state_dict().items()}
-    assert len(methods.R2ET_VARIANTS) >= 5
-    for name in methods.R2ET_VARIANTS:
+    assert len(variants.R2ET_VARIANTS) >= 5
+    for name in variants.R2ET_VARIANTS:
         got = methods.get_method(name).model.state_dict()
         assert all(torch.equal(got[k], v) for k, v in want.items()), f"{name} does not use the Model File"
-
-
-def test_variant_tables_agree(installed_extension):
-    """The numpy backend registers the same variants as the core's one table."""
-    methods = _ext(installed_extension, "core.methods")
-    numpy_model = _ext(installed_extension, "core.numpy_model")
-    assert tuple(numpy_model.VARIANTS) == tuple(methods.VARIANTS)
 
 
 def test_target_without_body_is_said(scene, installed_extension, random_r2et_npz):

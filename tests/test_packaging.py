@@ -121,8 +121,7 @@ def test_zip_is_the_add_on(built_extension_zip):
 
 
 def test_add_on_modules_never_import_the_tools():
-    """No module that ships in the zip imports a tool package at import time or in a function
-    (the one exception, ``optim``, is registered only where the training package exists)."""
+    """No module that ships in the zip imports a tool package at import time or in a function."""
     import re
 
     pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|bench|assets|demo|figures|contact_sheet)\b",
@@ -134,8 +133,6 @@ def test_add_on_modules_never_import_the_tools():
         text = (PACKAGE_DIR / rel).read_text(encoding="utf-8")
         for m in pattern.finditer(text):
             line = text[m.start():text.find("\n", m.start())].strip()
-            if rel == "core/methods.py" and "training.optim" in line:
-                continue
             if rel == "cli.py":  # the subprograms, imported by name with a one-line error
                 continue
             offenders.append(f"{rel}: {line}")

@@ -11,6 +11,7 @@ from r2et_blender.core import quaternion as Q
 from r2et_blender.core import semantic_inputs as SI
 from r2et_blender.core.skeleton import PARENTS
 from r2et_blender.core.tpose import TPOSE_DIRECTIONS
+from r2et_blender.r2et.torch_inputs import semantic_inputs_torch
 from r2et_blender.r2et.torch_ops import forward_kinematics, qmul
 from r2et_blender.training.losses import semantic_matrix
 
@@ -92,8 +93,8 @@ def test_torch_matches_numpy():
     off_b = np.stack([skeleton(rng, 1.2), skeleton(rng, 0.8)])
     q = _expmap(0.6 * rng.normal(size=(2, 6, 22, 3)))
     ref = SI.semantic_inputs(q, off_a[:, None], off_b[:, None])
-    got = SI.semantic_inputs_torch(torch.tensor(q), torch.tensor(off_a), torch.tensor(off_b)).numpy()
+    got = semantic_inputs_torch(torch.tensor(q), torch.tensor(off_a), torch.tensor(off_b)).numpy()
     np.testing.assert_allclose(got, ref, atol=1e-10)
-    got32 = SI.semantic_inputs_torch(torch.tensor(q, dtype=torch.float32), torch.tensor(off_a, dtype=torch.float32),
+    got32 = semantic_inputs_torch(torch.tensor(q, dtype=torch.float32), torch.tensor(off_a, dtype=torch.float32),
                                      torch.tensor(off_b, dtype=torch.float32)).numpy()
     np.testing.assert_allclose(got32, ref, atol=2e-3)

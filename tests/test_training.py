@@ -13,7 +13,8 @@ torch.set_num_threads(1)
 
 from r2et_blender.core import kinematics, root_motion, skeleton  # noqa: E402
 from r2et_blender.core import quaternion as Q  # noqa: E402
-from r2et_blender.core.model import R2ET, R2ETMethod  # noqa: E402
+from r2et_blender.r2et.methods import R2ETMethod  # noqa: E402
+from r2et_blender.r2et.torch_model import R2ET  # noqa: E402
 from r2et_blender.training import losses as L  # noqa: E402
 from r2et_blender.training import synthetic  # noqa: E402
 from r2et_blender.training.config import LIMBS, StageConfig, TrainConfig, train_preset  # noqa: E402
@@ -229,7 +230,7 @@ def test_world_positions_match_numpy_root_motion(motions):
 
 
 def test_adversarial_losses():
-    from r2et_blender.core.model import Discriminator
+    from r2et_blender.training.discriminator import Discriminator
 
     torch.manual_seed(0)
     d = Discriminator(TrainConfig(window=WINDOW, model=dict(TINY_MODEL)).model_config())
@@ -338,7 +339,7 @@ def test_contact_and_attractive(train_chars):
 def perturbed_model(seed=0) -> R2ET:
     """A tiny model whose residuals are small rotations (statistics centred on the identity) with
     random shape MLPs and gate."""
-    from r2et_blender.core.model import Normalization
+    from r2et_blender.r2et.torch_networks import Normalization
 
     torch.manual_seed(seed)
     norm = Normalization(q_mean=np.tile([1.0, 0, 0, 0], (22, 1)), q_std=np.full((22, 4), 0.1))
@@ -593,7 +594,7 @@ def test_smoothness_loss_zero_for_copy_and_grows_with_wobble(train_chars):
     batch = manual_batch(train_chars, q, [0, 1], [1, 0])
     assert float(L.smoothness_loss(q, q, batch.gamma_B, batch.height_B)) == 0.0
     # a constant residual adds no acceleration to a held pose...
-    from r2et_blender.core.model import quat_mul
+    from r2et_blender.r2et.torch_ops import qmul as quat_mul
     small = torch.tensor([0.999, 0.0447, 0.0, 0.0]).expand_as(q)
     const = float(L.smoothness_loss(quat_mul(q, small / small.norm(dim=-1, keepdim=True)), q, batch.gamma_B, batch.height_B))
     # ...a residual that flips sign every frame adds a lot

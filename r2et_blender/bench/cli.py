@@ -182,6 +182,7 @@ def main(argv=None) -> int:
         return _merge_only(args)
     try:
         _set_threads(args.threads)
+        runner.register_tool_methods()
         if args.weights is not None:
             from ..core import methods as methods_mod
 

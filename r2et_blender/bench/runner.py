@@ -36,6 +36,22 @@ class BenchMotion:
     motion: Motion
 
 
+def register_tool_methods() -> None:
+    """Register the benchmark's own baseline ``optim`` (per-clip optimisation,
+    :mod:`..training.optim`, needs torch) in the method registry; the add-on never offers it."""
+    import importlib.util
+
+    if importlib.util.find_spec("torch") is None:
+        return
+
+    def optim():
+        from ..training.optim import OptimRetarget
+
+        return OptimRetarget()
+
+    methods_mod.register_method("optim", optim)
+
+
 def bench_character(ch: Character, split: str = "", file: Path | None = None) -> BenchCharacter:
     if not ch.has_mesh:
         raise ValueError(f"character '{ch.name}' has no skinned mesh: the benchmark needs one")

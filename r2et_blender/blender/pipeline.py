@@ -14,6 +14,7 @@ from ..core import methods as methods_mod
 from ..core import readout as readout_mod
 from ..core.errors import R2ETError, RigError
 from ..core.mapping import BoneMapping, validate_mapping
+from ..r2et.variants import R2ET_VARIANTS
 from . import key_writer, scene_reader
 from . import balance
 from . import progress as progress_mod
@@ -114,7 +115,7 @@ def _no_body_note(method_obj, character, target_obj) -> str:
     contact step and guard need the target's skinned mesh, so only the skeleton-aware part acts.
     Names a mesh that has the target's vertex groups but is not bound to it (no Armature
     modifier, no armature parent)."""
-    if method_obj.name not in methods_mod.R2ET_VARIANTS or character.has_mesh:
+    if method_obj.name not in R2ET_VARIANTS or character.has_mesh:
         return ""
     bones = set(target_obj.data.bones.keys())
     unbound = [ob.name for ob in bpy.context.scene.objects if ob.type == "MESH"
@@ -199,3 +200,12 @@ def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float |
         target_preset=character.rig.preset, keys=written.keys, seconds=time.perf_counter() - t0,
         info={"note": note, **{k: v for k, v in result.info.items() if k == "root_scale"}, **extra},
     )
+
+
+class RetargetJob(progress_mod.Job):
+    """One retarget (:func:`retarget_steps`, which gets the keyword arguments) as a
+    :class:`.progress.Job`; ``report`` is the :class:`RetargetReport`. ``threaded``: the method
+    runs in a worker thread (the modal operator)."""
+
+    def __init__(self, source_obj, target_obj, *, threaded: bool = True, **kwargs):
+        super().__init__(retarget_steps(source_obj, target_obj, threaded=threaded, **kwargs))

@@ -24,7 +24,7 @@ ADDON_ID = __package__.rpartition(".")[0]
 above this ``blender`` sub-package."""
 
 _applied: tuple | None = ("auto", "")
-"""(backend, model file, file mtime) last applied; the core registers ``auto`` on import."""
+"""(backend, model file, file mtime) last applied; the registry starts with ``auto``."""
 
 
 def get(context=None):
@@ -42,13 +42,12 @@ def _model_key(path: str) -> tuple:
 
 
 def _register_model_file(path: str, backend: str) -> None:
-    """Make every R²ET variant (``core.methods.VARIANTS``: ``r2et``, ``r2et_wo_w``,
-    ``r2et_no_guard``, ...) use the weights of ``path``, with the core's one weights check;
+    """Make every R²ET variant (``r2et.variants.VARIANTS``: ``r2et``, ``r2et_wo_w``,
+    ``r2et_no_guard``, ...) use the weights of ``path``, after the one weights check;
     raises R2ETError (one line)."""
     from ..core import methods
 
-    methods.check_weights_file(path, backend, where="; fix it in the add-on preferences")
-    methods.set_backend(backend, weights_file=path)
+    methods.set_backend(backend, weights_file=path, where="; fix it in the add-on preferences")
 
 
 def _apply_threads(threads: int) -> None:

@@ -200,17 +200,6 @@ class Job:
         return True
 
 
-class RetargetJob(Job):
-    """One retarget (:func:`.pipeline.retarget_steps`, which gets the keyword arguments) as a
-    :class:`Job`; ``report`` is the :class:`.pipeline.RetargetReport`. ``threaded``: the method
-    runs in a worker thread (the modal operator)."""
-
-    def __init__(self, source_obj, target_obj, *, threaded: bool = True, **kwargs):
-        from . import pipeline
-
-        super().__init__(pipeline.retarget_steps(source_obj, target_obj, threaded=threaded, **kwargs))
-
-
 PASS_THROUGH = {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE", "MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE",
                 "TRACKPADPAN", "TRACKPADZOOM", "MOUSEROTATE", "NDOF_MOTION", "WINDOW_DEACTIVATE"}
 """Events a running retarget lets through (view navigation, other timers); every other one

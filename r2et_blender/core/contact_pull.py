@@ -26,7 +26,7 @@ as it is and multiplied by the region's (scaled, clipped) signed distance, the f
 that closes the gap. A target without body geometry has zero normals, hence zero inputs.
 
 Frames: canonical (Y up, metres), local rotations T-pose relative ``(w, x, y, z)``. The numpy
-function is the definition; the torch one computes the same numbers (a test compares them, and
+function is the definition; its torch twin (:func:`..r2et.torch_inputs.pull_inputs_torch`) computes the same numbers (a test compares them, and
 the derivative against a finite difference).
 """
 from __future__ import annotations
@@ -38,8 +38,7 @@ from . import kinematics
 from . import quaternion as Q
 from . import skeleton
 
-__all__ = ["PULL_SCALE", "ARM_OF_REGION", "NUM_INPUTS", "region_points", "distance_jacobian", "pull_inputs",
-           "pull_inputs_torch"]
+__all__ = ["PULL_SCALE", "ARM_OF_REGION", "NUM_INPUTS", "region_points", "distance_jacobian", "pull_inputs"]
 
 PULL_SCALE = 25.0
 """Brings the inputs near a standard deviation of 1 (measured on Copy poses of training windows on
@@ -91,28 +90,3 @@ def pull_inputs(q: np.ndarray, offsets: np.ndarray, features: np.ndarray) -> np.
     jac = distance_jacobian(world[..., _JOINTS, :], pos[..., _JOINTS, :], x, normal) * (PULL_SCALE / size)
     both = np.concatenate((jac, jac * dist[..., None, None]), axis=-1)        # (..., T, R, 3, 6)
     return both.reshape(q.shape[:-2] + (NUM_INPUTS,))
-
-
-def pull_inputs_torch(q, offsets, features):
-    """:func:`pull_inputs` for torch tensors: q (B, T, 22, 4), offsets (B, 22, 3), features
-    (B, T, NUM_FEATURES) → (B, T, NUM_INPUTS), no gradient."""
-    import torch
-
-    from ..r2et.torch_ops import forward_kinematics, qrot
-
-    with torch.no_grad():
-        offs = offsets[:, None].to(q.dtype)
-        feats = features.to(q.dtype)
-        world, pos = forward_kinematics(q, offs, root=q.new_zeros(q.shape[:-2] + (3,)))
-        ends = torch.as_tensor(_REGION_ENDS, device=q.device)
-        joints = torch.as_tensor(_JOINTS, device=q.device)
-        dist = feats[..., :_NR]
-        normal = feats[..., _NR:4 * _NR].unflatten(-1, (_NR, 3))
-        x = 0.5 * (pos[..., ends[:, 0], :] + pos[..., ends[:, 1], :])
-        lever = torch.cross(x[..., None, :] - pos[..., joints, :], normal[..., None, :].expand(*normal.shape[:-1], 3, 3),
-                            dim=-1)
-        conj = world[..., joints, :] * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
-        size = offs[..., 1:, :].norm(dim=-1).sum(-1)[..., None, None, None]
-        jac = qrot(conj, lever) * (PULL_SCALE / size)
-        both = torch.cat((jac, jac * dist[..., None, None]), dim=-1)
-        return both.reshape(*q.shape[:-2], NUM_INPUTS)

@@ -1,4 +1,5 @@
-"""Retargeting methods behind one interface. Copy and Copy† live here; R²ET plugs in the same way.
+"""Retargeting methods behind one interface, and their registry. Copy and Copy† live here; the
+R²ET variants (:mod:`..r2et.variants`) are registered when the registry is first used.
 
 A method maps a :class:`~.types.Motion` (played by character A) onto a
 :class:`~.types.Character` B and returns a :class:`~.types.RetargetResult` (canonical frame,
@@ -8,9 +9,9 @@ from __future__ import annotations
 
 from typing import Callable, Protocol
 
-import numpy as np
 
 from .errors import R2ETError
+from .root_motion import scaled_root_trajectory
 from .types import Character, Motion, RetargetResult
 
 
@@ -20,16 +21,6 @@ class RetargetMethod(Protocol):
     description: str
 
     def retarget(self, motion: Motion, character: Character) -> RetargetResult: ...
-
-
-def scaled_root_trajectory(motion: Motion, character: Character, scale: float) -> np.ndarray:
-    """Root trajectory of B: A's displacement from its reference hips position, times ``scale``,
-    added to B's own reference hips position (so B's root keeps its own height and place).
-
-    This is the integral of the reference's root velocity ``v_B = v_A · scale`` started at B's
-    own root. Returns (T, 3), canonical frame, metres.
-    """
-    return character.offsets[0] + scale * (motion.root_positions - motion.offsets[0])
 
 
 class Copy:
@@ -66,149 +57,55 @@ _REGISTRY: dict[str, Callable[[], RetargetMethod]] = {
     "copy": lambda: Copy(scale_root=True),
     "copy_raw_root": lambda: Copy(scale_root=False),
 }
+_R2ET_REGISTERED: list[str] = []
+"""The R²ET variants :func:`set_backend` registered last."""
+_ASKED = False
+"""Whether R²ET has been registered (on first use of the registry, or by :func:`set_backend`)."""
+
+
+def _ensure_r2et() -> None:
+    """Register R²ET with the bundled weights the first time the registry is used."""
+    if not _ASKED:
+        set_backend("auto")
 
 
 def register_method(name: str, factory: Callable[[], RetargetMethod]) -> None:
-    """Make a method available by name (R²ET registers itself here)."""
+    """Make a method available by name (a tool's own baseline, e.g. the benchmark's ``optim``)."""
+    _ensure_r2et()
     _REGISTRY[name] = factory
 
 
 def available_methods() -> list[str]:
+    _ensure_r2et()
     return list(_REGISTRY)
 
 
-BUNDLED_WEIGHTS = "r2et_cpu.pt"
-"""File name of the shipped weights in ``models/`` (next to the package or inside the extension)."""
-BUNDLED_NUMPY_WEIGHTS = "r2et_cpu.npz"
-"""The same weights for the torch-free backend (:func:`.model_io.export_numpy`), next to the .pt."""
-BACKENDS = ("auto", "torch", "numpy")
-"""R²ET backends: ``auto`` = torch when it is installed and its weights ship, else numpy."""
-VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
-    ("r2et", "R²ET", "residual retargeting network: skeleton + shape modules, learned gate", {}),
-    ("r2et_wo_gw", "R²ET w/o shape & gate", "skeleton-aware module only (the paper's w/oGW)",
-     {"strength": 0.0}),
-    ("r2et_wo_w", "R²ET w/o gate", "shape module at full weight, no gate (the paper's w/oW)",
-     {"joint_modes": "fixed", "joint_weights": 1.0}),
-    ("r2et_no_guard", "R²ET w/o guard", "full R²ET without the contact guard (the networks' shape correction as is)",
-     {"guard": False}),
-    ("r2et_no_step", "R²ET w/o contact step",
-     "full R²ET without the contact step (touching hands as the networks put them)", {"contact_step": False}),
-    ("r2et_no_checks", "R²ET w/o checks",
-     "full R²ET without the do-no-harm checks (every residual of the networks on every frame)", {"checks": False}),
-)
-"""The one table of R²ET variants: (name, label, description, method keyword arguments). Every
-way of choosing weights (bundled, ``--weights``, the add-on preferences' Model File) registers
-all of them, on either backend (:func:`set_backend`; the numpy backend's table
-``numpy_model.VARIANTS`` must equal this one, a test checks it)."""
-R2ET_VARIANTS = tuple(v[0] for v in VARIANTS)
-WEIGHT_SUFFIXES = {".pt": "torch", ".npz": "numpy"}
-"""Weights file type → the backend that reads it."""
+def set_backend(backend: str, weights_file=None, *, where: str = "", **method_kwargs) -> str | None:
+    """(Re-)register every R²ET variant (:data:`..r2et.variants.VARIANTS`) on ``backend`` (auto /
+    torch / numpy), with the bundled weights or ``weights_file`` (a .pt, or a .npz for the numpy
+    backend), after the one weights check (:func:`..r2et.variants.check_weights_file`; ``where``
+    goes into its message). ``method_kwargs`` go to every variant. Nothing heavy is imported
+    until a method is made. Returns the backend in use (None: no weights for it). Raises
+    R2ETError (one line) for torch without PyTorch or a bad file."""
+    global _ASKED
+    from ..r2et import variants
 
-
-def check_weights_file(path, backend: str = "auto", *, where: str = "") -> None:
-    """The one check of an R²ET weights file before it is registered, for the command line's
-    ``--weights`` and the add-on preferences' Model File: a .pt (torch) or .npz (numpy) file
-    that exists and fits ``backend``. Raises R2ETError (one line; ``where`` is appended, e.g.
-    "; fix it in the add-on preferences")."""
-    import importlib.util
-    from pathlib import Path
-
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if backend not in BACKENDS:
-        raise R2ETError(f"Unknown R²ET backend '{backend}'; use {', '.join(BACKENDS)}")
-    if suffix not in WEIGHT_SUFFIXES:
-        raise R2ETError(f"'{p.name}' is no R²ET weights file (.pt for torch, .npz for numpy){where}")
-    if not p.is_file():
-        raise R2ETError(f"No R²ET weights file '{p}': it does not exist{where}")
-    runs_on = WEIGHT_SUFFIXES[suffix]
-    if backend not in ("auto", runs_on):
-        other = next(s for s, b in WEIGHT_SUFFIXES.items() if b == backend)
-        raise R2ETError(f"'{p.name}' runs on the {runs_on} backend; give the {other} file for the {backend} "
-                        f"backend{where}")
-    if runs_on == "torch" and importlib.util.find_spec("torch") is None:
-        raise R2ETError(f"'{p.name}' needs PyTorch, which is not installed; give its .npz export for the "
-                        f"numpy backend{where}")
-
-
-def _bundled(name: str):
-    from pathlib import Path
-
-    here = Path(__file__).resolve().parent.parent
-    return next((p for p in (here / "models" / name, here.parent / "models" / name) if p.is_file()), None)
-
-
-def _register_torch_methods(backend: str = "auto", weights_file=None) -> str | None:
-    """R²ET (with the bundled weights, if any, or ``weights_file``: a .pt, or a .npz for the
-    numpy backend) on ``backend`` (see :data:`BACKENDS`), and the ``optim`` baseline where torch
-    is installed. Nothing heavy is imported until a method is used. Returns the backend R²ET got
-    ("torch" or "numpy"), None when no weights fit."""
-    import importlib.util
-    from pathlib import Path
-
-    if backend not in BACKENDS:
-        raise R2ETError(f"Unknown R²ET backend '{backend}'; use {', '.join(BACKENDS)}")
-    has_torch = importlib.util.find_spec("torch") is not None
-    if backend == "torch" and not has_torch:
-        raise R2ETError("The torch backend needs PyTorch, which is not installed; choose numpy or auto")
-    for name in (*R2ET_VARIANTS, "optim"):
+    _ASKED = True
+    got, factories = variants.factories(backend, weights_file, where=where, **method_kwargs)
+    for name in _R2ET_REGISTERED:
         _REGISTRY.pop(name, None)
-    if has_torch and importlib.util.find_spec(f"{__package__.rpartition('.')[0]}.training") is not None:
-        def optim():  # (the extension zip has no training package)
-            from ..training.optim import OptimRetarget
+    _R2ET_REGISTERED[:] = list(factories)
+    _REGISTRY.update(factories)
+    return got
 
-            return OptimRetarget()
-
-        _REGISTRY["optim"] = optim
-    chosen = Path(weights_file) if weights_file is not None else None
-    if chosen is not None:
-        check_weights_file(chosen, backend)
-    if chosen is not None and chosen.suffix.lower() == ".npz":
-        weights, npz_choice = None, chosen
-    elif chosen is not None:
-        weights, npz_choice = chosen, None
-    else:
-        weights = _bundled(BUNDLED_WEIGHTS) if has_torch and backend != "numpy" else None
-        npz_choice = _bundled(BUNDLED_NUMPY_WEIGHTS) if backend != "torch" else None
-    if weights is None:
-        npz = npz_choice
-        if npz is None:
-            return None
-        from .numpy_model import register_numpy_methods
-
-        register_numpy_methods(npz)
-        return "numpy"
-
-    def variant(name: str, label: str, description: str, **kwargs):
-        def factory():
-            from .model import R2ETMethod, load_bundled
-
-            model, meta = load_bundled(weights)
-            m = R2ETMethod(model, meta=meta, **kwargs)
-            m.name, m.label, m.description = name, label, description
-            return m
-        return factory
-
-    for name, label, description, kwargs in VARIANTS:
-        _REGISTRY[name] = variant(name, label, description, **kwargs)
-    return "torch"
-
-
-def set_backend(backend: str, weights_file=None) -> str | None:
-    """Re-register R²ET on ``backend`` (the add-on preference: auto / torch / numpy), with the
-    bundled weights or ``weights_file``. Returns the backend in use (None: no weights for it).
-    Raises R2ETError (one line) for torch without PyTorch or a missing file."""
-    return _register_torch_methods(backend, weights_file)
-
-
-_register_torch_methods()
 
 PREFERRED = ("r2et", "copy")
-"""What ``auto`` picks: R²ET once its weights are installed (it registers itself), else Copy."""
+"""What ``auto`` picks: R²ET once its weights are installed, else Copy."""
 
 
 def resolve_method(name: str) -> tuple[str, str]:
     """Resolve ``auto`` to the best available method. Returns (method name, note for the user)."""
+    _ensure_r2et()
     if name != "auto":
         get_method(name)
         return name, ""
@@ -220,6 +117,7 @@ def resolve_method(name: str) -> tuple[str, str]:
 
 
 def get_method(name: str) -> RetargetMethod:
+    _ensure_r2et()
     try:
         factory = _REGISTRY[name]
     except KeyError:

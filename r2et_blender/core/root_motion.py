@@ -115,3 +115,13 @@ def with_facing(rotations: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     out = np.array(rotations, dtype=np.float64, copy=True)
     out[:, 0] = Q.multiply(yaw, out[:, 0])
     return out
+
+
+def scaled_root_trajectory(motion, character, scale: float) -> np.ndarray:
+    """Root trajectory of B: A's displacement from its reference hips position, times ``scale``,
+    added to B's own reference hips position (so B's root keeps its own height and place).
+
+    This is the integral of the reference's root velocity ``v_B = v_A · scale`` started at B's
+    own root. Returns (T, 3), canonical frame, metres.
+    """
+    return character.offsets[0] + scale * (motion.root_positions - motion.offsets[0])

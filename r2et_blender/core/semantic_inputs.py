@@ -20,7 +20,7 @@ inputs hand it, in one pass and without any iteration, what it needs:
 The scales bring both to a standard deviation near 1 on training pairs (measured: torque 0.9,
 position 0.7). Positions in the
 canonical frame (Y up, metres); rotations local, T-pose relative, ``(w, x, y, z)``. The numpy
-and torch versions compute the same numbers (tests compare them, and the torque against autograd).
+and torch (:func:`..r2et.torch_inputs.semantic_inputs_torch`) versions compute the same numbers (tests compare them, and the torque against autograd).
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from . import quaternion as Q
 from . import skeleton
 
 __all__ = ["NUM_INPUTS", "TORQUE_SCALE", "POSITION_SCALE", "descendants", "semantic_matrix",
-           "semantic_loss", "position_gradient", "semantic_inputs", "semantic_inputs_torch"]
+           "semantic_loss", "position_gradient", "semantic_inputs"]
 
 NUM_INPUTS = 6
 """Per-joint width: torque (3) then position (3)."""
@@ -105,35 +105,3 @@ def semantic_inputs(q: np.ndarray, offsets_src: np.ndarray, offsets_tgt: np.ndar
     rel = Q.rotate(Q.conjugate(world[..., :1, :]), pos_b)
     size = _size(np.broadcast_to(offs_b, q.shape[:-1] + (3,)))[..., None, None]
     return np.concatenate((TORQUE_SCALE * torque, POSITION_SCALE * rel / size), axis=-1)
-
-
-def semantic_inputs_torch(q, offsets_src, offsets_tgt):
-    """:func:`semantic_inputs` for torch tensors: q (B, T, J, 4), offsets (B, J, 3) → (B, T, J, 6)
-    (no gradient is kept: the inputs depend on the data only)."""
-    import torch
-
-    from ..r2et.torch_ops import forward_kinematics, qrot
-
-    with torch.no_grad():
-        offs_a = offsets_src[:, None].to(q.dtype)
-        offs_b = offsets_tgt[:, None].to(q.dtype)
-        zero = q.new_zeros(q.shape[:-2] + (3,))
-        _, pos_a = forward_kinematics(q, offs_a, root=zero)
-        world, pos_b = forward_kinematics(q, offs_b, root=zero)
-
-        d_a = (pos_a[..., :, None, :] - pos_a[..., None, :, :]).norm(dim=-1)
-        diff = pos_b[..., :, None, :] - pos_b[..., None, :, :]
-        d = diff.norm(dim=-1)
-        r = d.sum(-1, keepdim=True).clamp_min(1e-12)
-        s = d / r
-        e = 2.0 * (s - d_a / d_a.sum(-1, keepdim=True).clamp_min(1e-12))
-        g = (e - (e * s).sum(-1, keepdim=True)) / r
-        h = g + g.transpose(-1, -2)
-        grad = (h[..., None] * diff / d.clamp_min(1e-12)[..., None]).sum(-2)
-        desc = torch.as_tensor(_DESC, dtype=q.dtype, device=q.device)
-        torque_w = desc @ torch.cross(pos_b, grad, dim=-1) - torch.cross(pos_b, desc @ grad, dim=-1)
-        conj = world * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
-        torque = qrot(conj, torque_w)
-        rel = qrot(conj[..., :1, :], pos_b)
-        size = offs_b[..., 1:, :].norm(dim=-1).sum(-1)[..., None, None]
-        return torch.cat((TORQUE_SCALE * torque, POSITION_SCALE * rel / size), dim=-1)

@@ -231,7 +231,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     checked q^γ → their residual and gate smoothed → the shape check → the contact step → the
     contact guard → the blend."""
     from ..core import contact_features as CF
-    from ..core.methods import scaled_root_trajectory
+    from ..core.root_motion import scaled_root_trajectory
 
     original_motion, original_character = motion, character
     motion, character = canonical.motion(motion), canonical.character(character)

@@ -1,4 +1,4 @@
-"""Saving and loading R²ET weights.
+"""Saving and loading R²ET weights with torch (the layout: :mod:`.weights_format`).
 
 A model file (``.pt``) is a ``torch.save`` of a plain dict holding only tensors and primitive
 types, so it loads with ``torch.load(..., weights_only=True)`` (no pickled code runs)::
@@ -23,14 +23,12 @@ import numpy as np
 import torch
 
 from ..core.errors import R2ETError
-from ..core.model import R2ET, Normalization, R2ETConfig
+from .config import R2ETConfig
+from .torch_model import R2ET
+from .torch_networks import Normalization
+from .weights_format import FORMAT, FORMAT_VERSION, NORM_PREFIX, NPZ_FORMAT_VERSION, weights_mismatch
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "save_model", "load_model", "export_numpy", "NPZ_FORMAT_VERSION"]
-
-FORMAT = "r2et-blender-model"
-FORMAT_VERSION = 1
-NPZ_FORMAT_VERSION = 1
-_NORM_PREFIX = "normalization."
+__all__ = ["save_model", "load_model", "export_numpy"]
 
 
 def _json_clean(meta: Any, what: str) -> Any:
@@ -42,7 +40,7 @@ def _json_clean(meta: Any, what: str) -> Any:
 
 
 def _network_state(model: R2ET) -> dict[str, torch.Tensor]:
-    return {k: v.detach().cpu().clone() for k, v in model.state_dict().items() if not k.startswith(_NORM_PREFIX)}
+    return {k: v.detach().cpu().clone() for k, v in model.state_dict().items() if not k.startswith(NORM_PREFIX)}
 
 
 def save_model(path, model: R2ET, config: R2ETConfig | None = None, normalization: Normalization | None = None,
@@ -106,7 +104,7 @@ def load_model(path, map_location: str | torch.device = "cpu") -> tuple[R2ET, R2
     model = R2ET(config, normalization)
     state = dict(payload["state_dict"])
     _check_state(path, model, state)
-    state.update({_NORM_PREFIX + k: v for k, v in normalization.stats().items()})
+    state.update({NORM_PREFIX + k: v for k, v in normalization.stats().items()})
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as exc:  # pragma: no cover - _check_state catches the known cases
@@ -124,8 +122,6 @@ def _check_state(path: Path, model: R2ET, state: dict) -> None:
     wrong = sorted(k for k in set(expected) & set(state)
                    if not torch.is_tensor(state[k]) or tuple(state[k].shape) != tuple(expected[k].shape))
     if missing or unexpected or wrong:
-        from ..core.numpy_model import weights_mismatch
-
         raise R2ETError(weights_mismatch(path.name, missing, unexpected, wrong))
 
 
@@ -144,7 +140,7 @@ def export_numpy(path_npz, model: R2ET, normalization: Normalization | None = No
             raise R2ETError(f"export_numpy: {name} is not a float tensor")
         arrays[name] = value.numpy().astype(np.float32)
     for name, value in normalization.stats().items():
-        arrays[_NORM_PREFIX + name] = value.numpy().astype(np.float32)
+        arrays[NORM_PREFIX + name] = value.numpy().astype(np.float32)
     arrays["__config__"] = np.array(json.dumps(config.to_dict()))
     arrays["__format_version__"] = np.array(NPZ_FORMAT_VERSION, dtype=np.int64)
     path.parent.mkdir(parents=True, exist_ok=True)

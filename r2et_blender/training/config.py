@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..core.errors import R2ETError
-from ..core.model import R2ETConfig, preset_config
+from ..r2et.config import R2ETConfig, preset_config
 
 __all__ = ["StageConfig", "LossWeights", "TrainConfig", "PRESETS", "train_preset", "CPU_STEP_SECONDS",
            "LIMBS", "TIME_BUDGET_MINUTES", "STEP_SECONDS", "estimate_seconds"]

@@ -39,8 +39,8 @@ import torch
 import torch.nn.functional as F
 
 from ..core import skeleton
-from ..core.model import blend, quat_mul
-from ..r2et.torch_ops import forward_kinematics, qrot, skin
+from ..r2et.torch_model import blend
+from ..r2et.torch_ops import forward_kinematics, qmul, qrot, skin
 from ..core.tpose import TPOSE_DIRECTIONS
 from .config import LIMBS
 from .data import HAND_JOINTS, Batch, TrainCharacter
@@ -203,7 +203,7 @@ def world_positions(q: torch.Tensor, offsets: torch.Tensor, velocity: torch.Tens
     start = torch.zeros(b, 1, 3, dtype=q.dtype, device=q.device)
     start[..., 1] = offsets[:, None, 0, 1].to(q.dtype)
     root = start + torch.cat((torch.zeros_like(step[:, :1]), torch.cumsum(step[:, :-1], dim=1)), dim=1)
-    q_world = torch.cat((quat_mul(yq, q[..., 0, :])[..., None, :], q[..., 1:, :]), dim=-2)
+    q_world = torch.cat((qmul(yq, q[..., 0, :])[..., None, :], q[..., 1:, :]), dim=-2)
     return forward_kinematics(q_world, offsets[:, None].to(q.dtype), root=root)[1]
 
 

@@ -39,7 +39,9 @@ import torch
 
 from ..core import contact_features
 from ..core.errors import R2ETError
-from ..core.model import R2ET, Discriminator, Normalization, blend
+from ..r2et.torch_model import R2ET, blend
+from ..r2et.torch_networks import Normalization
+from .discriminator import Discriminator
 from . import losses as L
 from .config import LIMBS, TIME_BUDGET_MINUTES, TrainConfig, estimate_seconds
 from .data import BatchSampler, MotionData, TrainCharacter

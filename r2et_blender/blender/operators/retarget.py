@@ -99,9 +99,9 @@ def _finish(op, context, report) -> set:
 
 def start_modal(op, context) -> None:
     """Set ``op`` up for :func:`modal_step`: ``op._r2et_run``, a :class:`.progress.ModalRun` of
-    a :class:`.progress.RetargetJob` whose method runs in a worker thread. Raises R2ETError."""
+    a :class:`.pipeline.RetargetJob` whose method runs in a worker thread. Raises R2ETError."""
     source, target, kwargs = _arguments(op, context)
-    job = progress_mod.RetargetJob(source, target, threaded=True, **kwargs)
+    job = pipeline.RetargetJob(source, target, threaded=True, **kwargs)
     op._r2et_run = progress_mod.ModalRun(context, job, f"R²ET: '{source.name}' → '{target.name}'", _finish)
 
 
