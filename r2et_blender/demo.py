@@ -22,10 +22,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-CHARACTERS = REPO_ROOT / "assets" / "characters"
+from .paths import CHARACTERS_DIR as CHARACTERS
 DEFAULT_PERFORMER = "thin_woman"
 DEFAULT_TARGET = "obese_man"
 
@@ -103,27 +100,17 @@ def _duplicate(scene, arm, name: str):
 
 
 def preset_settings(cache, preset: str):
-    """The balance settings of a panel button (``balance.PRESETS``) for a whole clip, as
+    """The balance settings of a panel button (``balance_spec.PRESETS``) for a whole clip, as
     :class:`.blender.balance.Settings` for :func:`.blender.balance.reblend_object`: the buttons'
-    own values (:func:`.blender.balance.preset_values`; gain 1 where a button leaves it) without
-    the add-on's registered slider properties, so this works from the command line too."""
+    own values (:func:`.core.balance_spec.preset_joints`, the run's strength where a button leaves
+    k alone) without the add-on's registered slider properties, so this works from the command
+    line too."""
     from .blender import balance
-    from .core import blend as blend_mod
-    from .core import skeleton
+    from .core import balance_spec
 
-    values = balance.preset_values(preset, cache)
-    mode, gain_value, weight_value = values["joints"]
-    j, t = skeleton.NUM_JOINTS, cache.num_frames
-    gain, weight, fixed = np.ones(j), np.ones(j), np.zeros(j, dtype=bool)
-    for name in balance.BALANCE_JOINTS:
-        i = skeleton.JOINT_INDEX[name]
-        gain[i] = 1.0 if gain_value is None else gain_value
-        weight[i] = 1.0 if weight_value is None else weight_value
-        fixed[i] = mode == "fixed"
-    strength = values["strength"] if values["strength"] is not None else cache.strength
-    weights = np.broadcast_to(blend_mod.balance_weights(gain, weight, fixed), (t, j))
-    return balance.Settings(strength=np.full(t, float(strength)), weights=weights,
-                            fixed=np.broadcast_to(fixed, (t, j)), animated=[])
+    k = balance_spec.preset_values(preset, cache.strength)["strength"]
+    return balance.static_settings(cache.num_frames, cache.strength if k is None else k,
+                                   balance_spec.preset_joints(preset))
 
 
 def _balanced_copy(scene, tgt, name: str, preset: str):

@@ -142,20 +142,20 @@ def test_buttons(scene, installed_extension):
     shape = list(blend.BALANCE_JOINTS)
     settings = tgt.r2et_balance
 
-    assert bpy.ops.r2et.balance_semantics(target="Tgt") == {"FINISHED"}
+    assert bpy.ops.r2et.balance(preset="semantics", target="Tgt") == {"FINISHED"}
     assert _joints_are(balance, settings, "fixed", weight=0.0)
     semantic = cache.q_sem.copy()
     _assert_keys(_curves(action), _expected_keys(installed_extension, tgt, cache, semantic), cache.frames)
 
     bpy.context.scene.r2et.target = tgt  # the panel's target (no argument)
-    assert bpy.ops.r2et.balance_shape() == {"FINISHED"}
+    assert bpy.ops.r2et.balance(preset="shape") == {"FINISHED"}
     assert _joints_are(balance, settings, "fixed", weight=1.0)
     shaped = cache.q_sem.copy()
     shaped[:, shape] = cache.q_shape[:, shape]
     _assert_keys(_curves(action), _expected_keys(installed_extension, tgt, cache, shaped), cache.frames)
 
     settings.strength = 0.2
-    assert bpy.ops.r2et.balance_reset(target="Tgt") == {"FINISHED"}
+    assert bpy.ops.r2et.balance(preset="learned", target="Tgt") == {"FINISHED"}
     assert settings.strength == pytest.approx(0.8)
     assert _joints_are(balance, settings, "learned", gain=1.0)
     back = _curves(action)
@@ -194,7 +194,7 @@ def test_animated_settings_blend_per_frame(scene, installed_extension):
                 kp.interpolation = "LINEAR"
     assert balance.animated_paths(tgt) == ["r2et_balance.LeftForeArm.weight", "r2et_balance.strength"]
 
-    assert bpy.ops.r2et.balance_apply(target="Tgt") == {"FINISHED"}
+    assert bpy.ops.r2et.balance(preset="current", target="Tgt") == {"FINISHED"}
     ramp = (cache.frames - 1.0) / (t - 1.0)
     weights = np.ones((t, 22))
     weights[:, 16] = ramp  # LeftForeArm
@@ -211,11 +211,11 @@ def test_animated_settings_blend_per_frame(scene, installed_extension):
     # A muted F-curve is not used: the slider's value is.
     fc = cb.fcurves.find("r2et_balance.strength")
     fc.mute = True
-    assert bpy.ops.r2et.balance_apply(target="Tgt") == {"FINISHED"}
+    assert bpy.ops.r2et.balance(preset="current", target="Tgt") == {"FINISHED"}
     static = blend.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength, weights, fixed)
     _assert_keys(_curves(action), _expected_keys(installed_extension, tgt, cache, static), cache.frames)
     # The buttons apply to the whole clip: they remove the balance keys of this action.
-    assert bpy.ops.r2et.balance_semantics(target="Tgt") == {"FINISHED"}
+    assert bpy.ops.r2et.balance(preset="semantics", target="Tgt") == {"FINISHED"}
     assert balance.animated_paths(tgt) == []
     _assert_keys(_curves(action), _expected_keys(installed_extension, tgt, cache, cache.q_sem), cache.frames)
 
@@ -273,7 +273,7 @@ def test_copy_result_says_so_and_changes_nothing(scene, installed_extension):
     assert not ok and "Copy result" in message
     keys = _curves(action)
     with pytest.raises(RuntimeError, match="is a Copy result: it holds no R²ET intermediates"):
-        bpy.ops.r2et.balance_semantics(target="Tgt")
+        bpy.ops.r2et.balance(preset="semantics", target="Tgt")
     tgt.r2et_balance.LeftArm.gain = 0.2  # the callback keeps the reason, changes nothing
     assert "Copy result" in tgt.r2et_balance.status
     after = _curves(action)
@@ -304,9 +304,8 @@ def test_source_and_previous_actions_are_never_touched(scene, installed_extensio
     settings = tgt.r2et_balance
     settings.LeftArm.gain = 0.1
     settings.LeftLeg.mode = "fixed"
-    for op in (bpy.ops.r2et.balance_semantics, bpy.ops.r2et.balance_shape, bpy.ops.r2et.balance_reset,
-               bpy.ops.r2et.balance_apply):
-        assert op(target="Tgt") == {"FINISHED"}
+    for preset in ("semantics", "shape", "learned", "current"):
+        assert bpy.ops.r2et.balance(preset=preset, target="Tgt") == {"FINISHED"}
     for action in (source_action, first):
         now = _curves(action)
         assert now.keys() == snap[action.name].keys()
@@ -315,7 +314,7 @@ def test_source_and_previous_actions_are_never_touched(scene, installed_extensio
     assert tgt.animation_data.action == current and src.animation_data.action == source_action
     # The source cannot be balanced (its action is no result).
     with pytest.raises(RuntimeError, match="was not made by R²ET"):
-        bpy.ops.r2et.balance_apply(target="Src")
+        bpy.ops.r2et.balance(preset="current", target="Src")
 
 
 def test_errors_are_one_line_and_leave_the_keys(scene, installed_extension):
@@ -324,9 +323,9 @@ def test_errors_are_one_line_and_leave_the_keys(scene, installed_extension):
     balance = _ext(installed_extension, "blender.balance")
     src, tgt = _pair()
     with pytest.raises(RuntimeError, match="has no action to balance"):
-        bpy.ops.r2et.balance_apply(target="Tgt")
+        bpy.ops.r2et.balance(preset="current", target="Tgt")
     with pytest.raises(RuntimeError, match="No object named 'Nope'"):
-        bpy.ops.r2et.balance_shape(target="Nope")
+        bpy.ops.r2et.balance(preset="shape", target="Nope")
     _run(installed_extension, src, tgt)
     action = tgt.animation_data.action
     keys = _curves(action)
@@ -338,12 +337,12 @@ def test_errors_are_one_line_and_leave_the_keys(scene, installed_extension):
     meta = action[balance.CACHE_KEY]["meta"]
     action[balance.CACHE_KEY]["meta"] = meta.replace('"version": 1', '"version": 99')
     with pytest.raises(RuntimeError, match="from another version"):
-        bpy.ops.r2et.balance_shape(target="Tgt")
+        bpy.ops.r2et.balance(preset="shape", target="Tgt")
     assert unchanged()
     action[balance.CACHE_KEY]["meta"] = meta
     del action[balance.CACHE_KEY]["q_shape"]
     with pytest.raises(RuntimeError, match="damaged"):
-        bpy.ops.r2et.balance_shape(target="Tgt")
+        bpy.ops.r2et.balance(preset="shape", target="Tgt")
     assert unchanged() and tgt.r2et_balance.LeftArm.mode == "learned"
     # The result action given to another armature (other bone names).
     _run(installed_extension, src, tgt)
@@ -354,7 +353,7 @@ def test_errors_are_one_line_and_leave_the_keys(scene, installed_extension):
     ad.action = action
     ad.action_slot = action.slots[0]
     with pytest.raises(RuntimeError, match="was made for another armature: 'Other' has no bone 'Hips'"):
-        bpy.ops.r2et.balance_shape(target="Other")
+        bpy.ops.r2et.balance(preset="shape", target="Other")
     assert unchanged() and other.r2et_balance.LeftArm.mode == "learned"
 
 
@@ -378,8 +377,9 @@ class _Layout:
         self.calls.append(("prop", f"{getattr(data, 'name', '')}.{name}" if hasattr(data, "mode") else name))
 
     def operator(self, idname, **_k):
-        self.calls.append(("operator", idname))
-        return type("Props", (), {})()
+        props = type("Props", (), {})()
+        self.calls.append(("operator", (idname, props)))
+        return props
 
 
 def _draw_panel(ext, obj):
@@ -407,8 +407,9 @@ def test_panel_boxes(scene, installed_extension):
     assert props[0] == "strength"
     assert props.count("mode") == 0 and sum(p.endswith(".mode") for p in props) == 10
     assert sum(p.endswith(".gain") for p in props) == 9 and sum(p.endswith(".weight") for p in props) == 1
-    ops = [t for k, t in calls if k == "operator"]
-    assert ops == ["r2et.balance_semantics", "r2et.balance_shape", "r2et.balance_reset", "r2et.balance_apply"]
+    ops = [(t[0], t[1].preset) for k, t in calls if k == "operator"]
+    assert ops == [("r2et.balance", "semantics"), ("r2et.balance", "shape"), ("r2et.balance", "learned"),
+                   ("r2et.balance", "current")]
 
 
 def test_settings_are_animatable_and_go_with_the_addon(installed_extension, empty_scene):
@@ -431,7 +432,7 @@ def test_settings_are_animatable_and_go_with_the_addon(installed_extension, empt
     try:
         assert bpy.ops.preferences.addon_disable(module=name) == {"FINISHED"}
         assert not hasattr(bpy.types.Object, "r2et_balance")
-        assert not hasattr(bpy.types, "R2ET_PT_balance") and not hasattr(bpy.types, "R2ET_OT_balance_shape")
+        assert not hasattr(bpy.types, "R2ET_PT_balance") and not hasattr(bpy.types, "R2ET_OT_balance")
     finally:
         if name not in bpy.context.preferences.addons:
             assert bpy.ops.preferences.addon_enable(module=name) == {"FINISHED"}

@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import importlib
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 from balance_checks import TOL, _assert_keys, _curves, _expected_keys, _ext  # noqa: F401
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from r2et_blender.paths import REPO_ROOT
+
 CHARACTERS = REPO_ROOT / "assets" / "characters"
 FRAMES = (1, 8, 16, 24, 32)
 MOVED = ("LeftArm", "RightArm", "LeftForeArm", "RightForeArm")
@@ -144,7 +144,7 @@ def test_user_path(installed_extension, empty_scene, model_file, tmp_path):
             assert _bone_keys(run_keys, bone) and _same(_bone_keys(slider_keys, bone), _bone_keys(run_keys, bone)), bone
 
         # --- a button: Semantics Only ------------------------------------------------------------
-        assert bpy.ops.r2et.balance_semantics("EXEC_DEFAULT", True) == {"FINISHED"}  # the panel's target
+        assert bpy.ops.r2et.balance("EXEC_DEFAULT", True, preset="semantics") == {"FINISHED"}  # the panel's target
         semantic_keys = _curves(result)
         _assert_keys(semantic_keys, _expected_keys(ext, tgt, cache, cache.q_sem), cache.frames)
         assert tgt.r2et_balance.LeftArm.mode == "fixed" and tgt.r2et_balance.LeftArm.weight == 0.0
@@ -205,7 +205,7 @@ def test_user_path(installed_extension, empty_scene, model_file, tmp_path):
         expected = _expected_keys(ext, tgt, reopened, blend.reblend(
             reopened.info, strength, {"LeftArm": 0.5, "RightArm": 1.0}, {"RightArm": "fixed"}))
         _assert_keys(_curves(result), expected, reopened.frames)
-        assert bpy.ops.r2et.balance_reset("EXEC_DEFAULT", True) == {"FINISHED"}
+        assert bpy.ops.r2et.balance("EXEC_DEFAULT", True, preset="learned") == {"FINISHED"}
         assert _same(_curves(result), run_keys, TOL)  # the run's own keys again
         assert time.perf_counter() - t_start < 30
     finally:

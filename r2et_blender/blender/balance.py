@@ -18,7 +18,7 @@ and rewrite only the rotation keys of the bones the blend moves, without running
   the F-curves of ``r2et_balance.*`` from that channelbag and evaluates them at every key's
   frame (:func:`..core.blend.blend_numpy_per_frame`); settings without an F-curve use their value.
   No drivers. The balance keys thus belong to one result action; a new run starts un-animated.
-  Editing those keys triggers nothing: press *Re-blend* (``r2et.balance_apply``) afterwards.
+  Editing those keys triggers nothing: press *Re-blend* (``r2et.balance``, preset ``current``) afterwards.
 - **Re-blend.** Moving a slider (update callback) or a button re-blends the cached
   intermediates (:mod:`..core.blend`) and rewrites, in the target's *current* action only (the
   one holding the cache), the rotation F-curves of the bones :func:`..core.blend.bones_moved_by`
@@ -36,6 +36,7 @@ import bpy
 import numpy as np
 from bpy_extras import anim_utils
 
+from ..core import balance_spec as spec
 from ..core import blend as blend_mod
 from ..core import rig as rig_mod
 from ..core import skeleton
@@ -52,8 +53,7 @@ CACHE_VERSION = 1
 PROP = "r2et_balance"
 """Name of the settings on ``bpy.types.Object`` (and the first part of their F-curve paths)."""
 
-BALANCE_JOINTS: tuple[str, ...] = tuple(skeleton.JOINTS[j] for j in blend_mod.BALANCE_JOINTS)
-"""The joints with sliders: the ones the shape module can move."""
+BALANCE_JOINTS = spec.BALANCE_JOINTS
 
 _PART = {"Shoulder": "Shoulder", "Arm": "Upper Arm", "ForeArm": "Forearm", "UpLeg": "Thigh", "Leg": "Shin"}
 LIMBS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = tuple(
@@ -67,7 +67,7 @@ MODES = (("learned", "Learned", "t = k · gain · w: the network's gate, scaled"
          ("fixed", "Fixed", "t = weight: a constant mix, whatever the gate says", 1))
 """Items of each joint's mode (F-curve value 0 = learned, 1 = fixed)."""
 
-_RANGES = {"strength": (0.0, 1.0), "gain": (0.0, 2.0), "weight": (0.0, 1.0)}
+_RANGES = spec.RANGES
 
 _suppress = 0
 """While > 0, update callbacks do nothing (settings changed in bulk by this module)."""
@@ -257,7 +257,7 @@ def sync_settings(obj, info: dict) -> None:
         return
     weights, fixed = blend_mod.blend_coefficients(info.get("joint_weights"), info.get("joint_modes"))
     with _quiet():
-        settings.strength = float(np.clip(info.get("strength", 0.8), *_RANGES["strength"]))
+        settings.strength = spec.clip("strength", info.get("strength", spec.DEFAULTS["strength"]))
         for name in BALANCE_JOINTS:
             j = skeleton.JOINT_INDEX[name]
             js = getattr(settings, name)
@@ -314,36 +314,35 @@ def read_settings(obj, cache: Cache, channelbag) -> Settings:
                     fixed=fixed, animated=animated)
 
 
-PRESETS = ("semantics", "shape", "learned")
-"""The buttons: Semantics Only (all fixed, weight 0), Shape Only (all fixed, weight 1), Reset to
-Learned (learned, gain 1, the run's strength)."""
+PRESETS = spec.PRESETS
+
+
+def static_settings(num_frames: int, strength: float, joints: dict) -> Settings:
+    """Un-animated settings over a clip: k and {balance joint: (mode, gain, weight)}
+    (:func:`..core.balance_spec.arrays`; joints left out are learned with gain 1)."""
+    k, weights, fixed = spec.arrays(num_frames, strength, joints)
+    return Settings(strength=k, weights=weights, fixed=fixed, animated=[])
 
 
 def preset_values(preset: str, cache: Cache) -> dict:
-    """Static values of a button's settings: strength, and per joint (mode, gain, weight)."""
-    if preset == "semantics":
-        return {"strength": None, "joints": ("fixed", None, 0.0)}
-    if preset == "shape":
-        return {"strength": None, "joints": ("fixed", None, 1.0)}
-    if preset == "learned":
-        return {"strength": float(np.clip(cache.strength, *_RANGES["strength"])), "joints": ("learned", 1.0, None)}
-    raise R2ETError(f"Unknown balance preset '{preset}'; use {', '.join(PRESETS)}")
+    """Static values of a button's settings (:func:`..core.balance_spec.preset_values`); raises
+    R2ETError for an unknown preset."""
+    try:
+        return spec.preset_values(preset, cache.strength)
+    except ValueError as exc:
+        raise R2ETError(str(exc)) from None
 
 
 def _static_settings(obj, cache: Cache, values: dict) -> Settings:
     """The settings ``values`` (a preset) would give, un-animated (current values where None)."""
     settings = settings_of(obj)
-    t, j = cache.num_frames, skeleton.NUM_JOINTS
     k = values["strength"] if values["strength"] is not None else settings.strength
     mode, g, wt = values["joints"]
-    gain, weight, fixed = np.ones(j), np.ones(j), np.zeros(j, dtype=bool)
+    joints = {}
     for name in BALANCE_JOINTS:
-        i, js = skeleton.JOINT_INDEX[name], getattr(settings, name)
-        gain[i] = js.gain if g is None else g
-        weight[i] = js.weight if wt is None else wt
-        fixed[i] = (js.mode if mode is None else mode) == "fixed"
-    weights = np.broadcast_to(blend_mod.balance_weights(gain, weight, fixed), (t, j))
-    return Settings(strength=np.full(t, float(k)), weights=weights, fixed=np.broadcast_to(fixed, (t, j)), animated=[])
+        js = getattr(settings, name)
+        joints[name] = (js.mode if mode is None else mode, js.gain if g is None else g, js.weight if wt is None else wt)
+    return static_settings(cache.num_frames, k, joints)
 
 
 # ============================================================================ re-blend

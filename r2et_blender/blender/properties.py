@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..core.balance_spec import DEFAULTS, RANGES
 from ..core.methods import available_methods, get_method
 
 
@@ -64,10 +65,11 @@ class R2ETBalanceJoint(bpy.types.PropertyGroup):
         name="Mode", items=_balance_mode_items(), default="learned", update=_on_balance,
         description="Learned: the network's gate w scaled by k and the gain; Fixed: a constant weight")
     gain: bpy.props.FloatProperty(
-        name="Gain", min=0.0, max=2.0, default=1.0, update=_on_balance,
+        name="Gain", min=RANGES["gain"][0], max=RANGES["gain"][1], default=DEFAULTS["gain"], update=_on_balance,
         description="Learned mode: t = k · gain · w (0 = semantics only, 1 = the network's balance)")
     weight: bpy.props.FloatProperty(
-        name="Weight", min=0.0, max=1.0, default=0.5, update=_on_balance,
+        name="Weight", min=RANGES["weight"][0], max=RANGES["weight"][1], default=DEFAULTS["weight"],
+        update=_on_balance,
         description="Fixed mode: t = weight (0 = semantics-preserving pose, 1 = penetration-free pose)")
 
 
@@ -75,7 +77,8 @@ class R2ETBalanceSettings(bpy.types.PropertyGroup):
     """Balance of a target's R²ET result (paper Fig. 8): strength and one entry per shape joint."""
 
     strength: bpy.props.FloatProperty(
-        name="Strength", min=0.0, max=1.0, default=0.8, update=_on_balance,
+        name="Strength", min=RANGES["strength"][0], max=RANGES["strength"][1], default=DEFAULTS["strength"],
+        update=_on_balance,
         description="Global strength k of the learned balance (t = k · gain · w); the model's default is 0.8")
     status: bpy.props.StringProperty(name="Status", default="", options=set(),
                                      description="Last problem re-blending this armature's action")

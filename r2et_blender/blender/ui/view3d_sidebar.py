@@ -130,11 +130,11 @@ class R2ET_PT_balance(bpy.types.Panel):
         layout.label(text=message, icon="ACTION")
         layout.prop(settings, "strength", slider=True)
         row = layout.row(align=True)
-        row.operator("r2et.balance_semantics", text="Semantics Only")
-        row.operator("r2et.balance_shape", text="Shape Only")
+        row.operator("r2et.balance", text="Semantics Only").preset = "semantics"
+        row.operator("r2et.balance", text="Shape Only").preset = "shape"
         row = layout.row(align=True)
-        row.operator("r2et.balance_reset", text="Reset to Learned", icon="LOOP_BACK")
-        row.operator("r2et.balance_apply", text="Re-blend", icon="FILE_REFRESH")
+        row.operator("r2et.balance", text="Reset to Learned", icon="LOOP_BACK").preset = "learned"
+        row.operator("r2et.balance", text="Re-blend", icon="FILE_REFRESH").preset = "current"
         for limb, joints in balance.LIMBS:
             box = layout.box()
             box.label(text=limb)
