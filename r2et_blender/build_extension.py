@@ -30,11 +30,7 @@ from pathlib import Path
 
 MANIFEST_NAME = "blender_manifest.toml"
 
-PACKAGE_DIR = Path(__file__).resolve().parent
-"""The ``r2et_blender`` package directory (becomes the root of the extension)."""
-
-REPO_ROOT = PACKAGE_DIR.parent
-"""Repository root: holds ``blender_manifest.toml`` and ``models/``."""
+from .paths import PACKAGE_DIR, REPO_ROOT
 
 _IGNORE = shutil.ignore_patterns(
     "__pycache__", "*.pyc", "*.pyo", ".*", "*.egg-info", "*.zip", "*.blend[1-9]"

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from r2et_blender.paths import REPO_ROOT
 
 
 @pytest.fixture

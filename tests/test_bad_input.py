@@ -23,7 +23,7 @@ import pytest
 
 from test_file_formats import CLIP, FPS, error_lines, run_cli, save_character, stderr_lines, write_scene
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from r2et_blender.paths import REPO_ROOT
 
 
 def sha(path: Path) -> str:

@@ -16,15 +16,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from r2et_blender.paths import REPO_ROOT
 from test_file_formats import CLIP, FPS, error_lines, run_cli, save_character, stderr_lines, write_scene
 
 
 def bundled_weights() -> bool:
     """Whether trained R²ET weights ship in models/ (then `auto` is R²ET, else Copy)."""
-    models = Path(__file__).resolve().parents[1] / "models"
+    models = REPO_ROOT / "models"
     return (models / "r2et_cpu.pt").is_file() or (models / "r2et_cpu.npz").is_file()
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="session")

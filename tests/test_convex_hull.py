@@ -4,15 +4,14 @@ and the body part meshes and distances without scipy."""
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from r2et_blender.core import body as B
 from r2et_blender.core.convex_hull import HullError, convex_hull
+from r2et_blender.paths import REPO_ROOT
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 CHARACTERS = REPO_ROOT / "assets" / "characters"
 
 

@@ -16,7 +16,8 @@ import pytest
 
 import rigs
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from r2et_blender.paths import REPO_ROOT
+
 CLIP = "dataset-1_bye_feminine_001.bvh"
 
 

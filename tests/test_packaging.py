@@ -13,8 +13,8 @@ import pytest
 
 import r2et_blender
 from r2et_blender import build_extension as bx
+from r2et_blender.paths import REPO_ROOT
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE_DIR = REPO_ROOT / "r2et_blender"
 
 

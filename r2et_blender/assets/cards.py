@@ -41,10 +41,7 @@ from typing import Iterable
 import numpy as np
 
 from ..core import skeleton
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-CHARACTERS_DIR = REPO_ROOT / "assets" / "characters"
-"""The bundled cast (a folder of the repository, not part of the installed package)."""
+from ..paths import CHARACTERS_DIR
 
 PHENOTYPE_KNOBS: tuple[str, ...] = ("gender", "age", "muscle", "weight", "height", "proportions")
 SPLITS: tuple[str, ...] = ("train", "val")

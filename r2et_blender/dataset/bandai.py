@@ -11,7 +11,7 @@ import tarfile
 from dataclasses import dataclass
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+from ..paths import REPO_ROOT
 
 ARCHIVES = {
     "train": "dataset-2.tar.xz",        # unseen-motion validation uses the other archive

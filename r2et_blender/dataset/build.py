@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..paths import CHARACTERS_DIR
 from . import bandai
 
 BUILD_VERSION = "4"
@@ -214,7 +215,7 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="first N clips per split (for a quick subset)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--split", choices=("train", "val"), action="append", help="only these splits")
-    ap.add_argument("--characters", type=Path, default=bandai.REPO_ROOT / "assets" / "characters",
+    ap.add_argument("--characters", type=Path, default=CHARACTERS_DIR,
                     help="folder of character files (.glb + .json card) for the per-character tensors")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)

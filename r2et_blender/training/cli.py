@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULT_CHARACTERS = Path(__file__).resolve().parents[2] / "assets" / "characters"
+from ..paths import CHARACTERS_DIR as DEFAULT_CHARACTERS
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -39,6 +39,7 @@ import torch
 
 from ..core import contact_features
 from ..core.errors import R2ETError
+from ..paths import REPO_ROOT
 from ..r2et.torch_model import R2ET, blend
 from ..r2et.torch_networks import Normalization
 from .discriminator import Discriminator
@@ -85,12 +86,11 @@ def _seed(*parts: int) -> int:
 
 
 def _git_commit() -> str | None:
-    root = Path(__file__).resolve().parents[2]
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
         if out.returncode != 0:
             return None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
                                capture_output=True, text=True, timeout=10).stdout.strip()
         return out.stdout.strip() + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
