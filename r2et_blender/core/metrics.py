@@ -17,6 +17,7 @@ import numpy as np
 
 from . import kinematics, surface_queries
 from . import skeleton as S
+from .semantic_inputs import semantic_loss
 
 J = S.JOINT_INDEX
 BODY_SURFACE_JOINTS = (0, 1, 2, 3, 4, 5, 14, 18)
@@ -214,12 +215,9 @@ def mesh_measures(geo: BodyGeometry, posed: np.ndarray, frames: np.ndarray | Non
 
 def semantic_error(pos_a: np.ndarray, pos_b: np.ndarray) -> float:
     """Row-normalised (L1) joint distance matrices compared with squared L2: per frame the sum
-    over the 22×22 entries, averaged over frames, × 1000."""
-    def norm_dist(p):
-        d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
-        return d / np.maximum(d.sum(axis=-1, keepdims=True), 1e-9)
-
-    return float(1000.0 * ((norm_dist(pos_a) - norm_dist(pos_b)) ** 2).sum(axis=(1, 2)).mean())
+    over the 22×22 entries (:func:`.semantic_inputs.semantic_loss`, the training's L_sem),
+    averaged over frames, × 1000. ``pos_a``, ``pos_b``: (T, 22, 3) joint positions."""
+    return float(1000.0 * semantic_loss(np.asarray(pos_a, np.float64), np.asarray(pos_b, np.float64)).mean())
 
 
 def mse(pos: np.ndarray, pos_ref: np.ndarray, height_m: float, local: bool = False) -> float:

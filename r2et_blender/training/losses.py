@@ -141,7 +141,10 @@ def twist_loss(q: torch.Tensor, limit_deg: float = 100.0) -> torch.Tensor:
 
 
 def semantic_matrix(positions: torch.Tensor, eps: float = 1e-9) -> torch.Tensor:
-    """(..., 22, 22) pairwise joint distances, each row divided by its sum."""
+    """(..., 22, 22) pairwise joint distances, each row divided by its sum: the differentiable twin
+    of :func:`..core.semantic_inputs.semantic_matrix` (the definition, used by the benchmark and the
+    checks). ``eps`` under the square root keeps the gradient finite where two joints coincide (the
+    diagonal, zeroed afterwards); it shifts an off-diagonal distance by at most √eps ≈ 3e-5 m."""
     diff = positions[..., :, None, :] - positions[..., None, :, :]
     d = torch.sqrt((diff ** 2).sum(-1) + eps)
     n = positions.shape[-2]
