@@ -16,9 +16,9 @@ from r2et_blender.core.mapping import (
     list_presets,
     load_preset,
     match_extra_bones,
-    normalize_name,
     validate_mapping,
 )
+from r2et_blender.core.bone_names import normalize_name
 from r2et_blender.core.skeleton import JOINTS, OPTIONAL_JOINTS, REQUIRED_JOINTS
 
 DATA = Path(__file__).parent / "data" / "bone_lists"

@@ -41,7 +41,7 @@ from ..core import blend as blend_mod
 from ..core import rig as rig_mod
 from ..core import skeleton
 from ..core.errors import R2ETError
-from ..core.mapping import normalize_name
+from ..core.bone_names import normalize_name
 from ..core.types import RetargetResult, Rig
 from . import key_writer
 

@@ -29,11 +29,11 @@ from __future__ import annotations
 
 import functools
 import json
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from .bone_names import classify, normalize_name, stem, tokens_and_side
 from .errors import MappingError
 from .skeleton import JOINTS, JOINT_INDEX, PARENTS, REQUIRED_JOINTS
 
@@ -45,23 +45,6 @@ PRESET_DIR = Path(__file__).resolve().parent / "presets"
 _SHOWN_BONES = 12  # bones listed in a "missing joints" error
 
 Bones = Sequence[tuple[str, "str | None"]]
-
-
-# --------------------------------------------------------------------------------------------------
-# Names
-
-
-def _strip_namespace(name: str) -> str:
-    """``'Armature|mixamorig:Hips'`` -> ``'Hips'`` (case kept)."""
-    name = str(name).strip()
-    cut = max(name.rfind(":"), name.rfind("|"))
-    rest = name[cut + 1:].strip()
-    return rest if rest else name
-
-
-def normalize_name(name: str) -> str:
-    """Name used for matching: namespace prefix (up to the last ``:`` or ``|``) stripped, lower case."""
-    return _strip_namespace(name).lower()
 
 
 # --------------------------------------------------------------------------------------------------
@@ -268,7 +251,7 @@ def _structure_problem(joints: Mapping[str, str], rig: _Rig) -> str | None:
         side = _joint_side(joint)
         if side is None or joint not in joints:
             continue
-        name_side = _tokens_and_side(joints[joint])[1]
+        name_side = tokens_and_side(joints[joint])[1]
         if name_side is not None and name_side != side:
             return (f"left and right are swapped: {joint} is mapped to {joints[joint]!r}, "
                     f"a {'left' if name_side == 'L' else 'right'}-side bone")
@@ -380,67 +363,7 @@ def _apply_preset(name: str, rig: _Rig) -> tuple[dict[str, str], int]:
 
 
 # --------------------------------------------------------------------------------------------------
-# Generic fallback: name tokens + hierarchy
-
-_SIDE_TOKENS = {"l": "L", "left": "L", "lf": "L", "r": "R", "right": "R", "rt": "R"}
-
-# Bones with any of these tokens never stand for a canonical joint.
-_HELPER_TOKENS = frozenset("""
-    twist roll share corrective latissimus pec bck fwd helper hlp dummy null nub end tip top site
-    ik fk ikfk pole target tgt ctrl ctl con mch org tweak vis parent socket attach prop weapon gun
-    finger thumb index middle mid ring pinky little palm metacarpal carpal heel
-    eye eyes jaw tongue teeth lip lips brow ear nose cheek face facial adj sec hair ponytail
-    breast bust skirt tail wing cape coat cloth hood
-""".split())
-
-# Roles, tried in this order (compound words before the plain ones they contain).
-_ROLE_WORDS: tuple[tuple[str, frozenset[str]], ...] = (
-    ("forearm", frozenset({"forearm", "lowerarm", "lowarm", "elbow"})),
-    ("arm", frozenset({"upperarm", "uparm", "arm"})),
-    ("upleg", frozenset({"upleg", "upperleg", "thigh"})),
-    ("leg", frozenset({"lowerleg", "lowleg", "calf", "shin", "knee", "leg"})),
-    ("toe", frozenset({"toe", "toebase", "ball"})),
-    ("foot", frozenset({"foot", "ankle"})),
-    ("hand", frozenset({"hand", "wrist"})),
-    ("shoulder", frozenset({"clavicle", "clav", "collar", "collarbone", "shoulder", "shldr"})),
-    ("hips", frozenset({"pelvis", "hip"})),
-    ("spine", frozenset({"spine", "chest", "upperchest", "waist", "torso", "abdomen", "belly", "back"})),
-    ("neck", frozenset({"neck"})),
-    ("head", frozenset({"head"})),
-)
-
-_TOKEN_RE = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+")
-
-
-@functools.lru_cache(maxsize=4096)
-def _tokens_and_side(name: str) -> tuple[tuple[str, ...], str | None]:
-    """Lower-case word tokens of a bone name (namespace stripped) and its side (L, R or None)."""
-    tokens = tuple(t.lower() for t in _TOKEN_RE.findall(_strip_namespace(name)))
-    sides = {_SIDE_TOKENS[t] for t in tokens if t in _SIDE_TOKENS}
-    return tokens, (sides.pop() if len(sides) == 1 else None)
-
-
-@functools.lru_cache(maxsize=4096)
-def _classify(name: str) -> tuple[str | None, str | None]:
-    """(side, role) of a bone name; role None for helper or unrecognised bones."""
-    tokens, side = _tokens_and_side(name)
-    if any(t in _HELPER_TOKENS for t in tokens):
-        return side, None
-    words = [t for t in tokens if t not in _SIDE_TOKENS and not t.isdigit()]
-    forms = set(words) | {a + b for a, b in zip(words, words[1:])}
-    forms |= {f[:-1] for f in forms if f.endswith("s") and len(f) > 3}  # hips, toes
-    for role, keys in _ROLE_WORDS:
-        if forms & keys:
-            if role == "hips" and side is not None:
-                return side, ("upleg" if "hip" in forms else None)  # RightHip = thigh; pelvis.L = helper
-            return side, role
-    return side, None
-
-
-def _stem(name: str) -> str:
-    """Name without trailing numbering: 'DEF-upper_arm.L.001' -> 'def-upper_arm.l'."""
-    return re.sub(r"([._\-\s]*\d+)+$", "", normalize_name(name))
-
+# Generic fallback: name tokens (:mod:`.bone_names`) + hierarchy
 
 def _limb_groups(rig: _Rig, end: str, side: str, roles: frozenset[str]) -> list[str]:
     """Limb bones above ``end`` (nearest first), same side, with a role in ``roles``.
@@ -450,13 +373,13 @@ def _limb_groups(rig: _Rig, end: str, side: str, roles: frozenset[str]) -> list[
     """
     found: list[str] = []
     for b in rig.ancestors(end):
-        s, role = _classify(b)
+        s, role = classify(b)
         if s is None:
             break
         if s != side:
             return []
         if role in roles:
-            if found and _stem(found[-1]) == _stem(b):
+            if found and stem(found[-1]) == stem(b):
                 found[-1] = b
             else:
                 found.append(b)
@@ -472,16 +395,16 @@ def _generic_arm(rig: _Rig, side: str) -> dict[str, str]:
     best: tuple = ()
     result: dict[str, str] = {}
     for hand in rig.order:
-        if _classify(hand) != (side, "hand"):
+        if classify(hand) != (side, "hand"):
             continue
         g = _limb_groups(rig, hand, side, _ARM_ROLES)
         found = {f"{pre}Hand": hand}
         # Nearest first: ForeArm, Arm, Shoulder. With two bones only (no clavicle) the upper one is
         # the upper arm whatever its name says (DeepMimic's 'RightShoulder').
-        if len(g) >= 2 and _classify(g[0])[1] == "forearm" and _classify(g[1])[1] in ("arm", "shoulder"):
+        if len(g) >= 2 and classify(g[0])[1] == "forearm" and classify(g[1])[1] in ("arm", "shoulder"):
             found[f"{pre}ForeArm"] = g[0]
             found[f"{pre}Arm"] = g[1]
-            if len(g) >= 3 and _classify(g[2])[1] == "shoulder":
+            if len(g) >= 3 and classify(g[2])[1] == "shoulder":
                 found[f"{pre}Shoulder"] = g[2]
         key = (len(found), -rig.depth[hand])
         if key > best:
@@ -494,11 +417,11 @@ def _generic_leg(rig: _Rig, side: str) -> dict[str, str]:
     best: tuple = ()
     result: dict[str, str] = {}
     for foot in rig.order:
-        if _classify(foot) != (side, "foot"):
+        if classify(foot) != (side, "foot"):
             continue
         g = _limb_groups(rig, foot, side, _LEG_ROLES)
         found = {f"{pre}Foot": foot}
-        if len(g) >= 2 and _classify(g[0])[1] == "leg" and _classify(g[1])[1] == "upleg":
+        if len(g) >= 2 and classify(g[0])[1] == "leg" and classify(g[1])[1] == "upleg":
             found[f"{pre}Leg"] = g[0]
             found[f"{pre}UpLeg"] = g[1]
         key = (len(found), -rig.depth[foot])
@@ -506,10 +429,10 @@ def _generic_leg(rig: _Rig, side: str) -> dict[str, str]:
             best, result = key, found
     if result:
         foot = result[f"{pre}Foot"]
-        below = [b for b in rig.order if rig.is_ancestor(foot, b) and _classify(b)[0] in (side, None)]
-        toes = [b for b in below if _classify(b)[1] == "toe"]
+        below = [b for b in rig.order if rig.is_ancestor(foot, b) and classify(b)[0] in (side, None)]
+        toes = [b for b in below if classify(b)[1] == "toe"]
         # SMPL calls the toe 'foot' (below 'ankle'): a foot-named child of the foot is the toe.
-        toes = toes or [b for b in rig.children[foot] if _classify(b)[1] == "foot"]
+        toes = toes or [b for b in rig.children[foot] if classify(b)[1] == "foot"]
         if toes:
             result[f"{pre}ToeBase"] = min(toes, key=lambda b: (rig.depth[b], rig.rank[b]))
     return result
@@ -521,7 +444,7 @@ def _chain_above(rig: _Rig, bone: str) -> list[str]:
     ``DEF-spine.005`` when the head bone is the chain's last)."""
     chain = []
     while True:
-        kids = [c for c in rig.children[bone] if _classify(c)[0] is None and _classify(c)[1] in ("spine", "neck")]
+        kids = [c for c in rig.children[bone] if classify(c)[0] is None and classify(c)[1] in ("spine", "neck")]
         if len(kids) != 1:
             return chain
         bone = kids[0]
@@ -543,7 +466,7 @@ def _generic_mapping(bones: Bones) -> dict[str, str]:
     arms = [next((f"{p}{j}" for j in ("Shoulder", "Arm") if f"{p}{j}" in joints), f"{p}Arm")
             for p in ("Left", "Right")]
     # The torso path: root ... head (or, without a head, root ... the bone both arms hang from).
-    heads = [b for b in rig.order if _classify(b) == (None, "head")]
+    heads = [b for b in rig.order if classify(b) == (None, "head")]
     head_from_chain: list[str] = []
     if heads:
         head = min(heads, key=lambda b: (rig.depth[b], rig.rank[b]))
@@ -556,7 +479,7 @@ def _generic_mapping(bones: Bones) -> dict[str, str]:
             joints["Head"] = head_from_chain[-1]
     else:
         return joints
-    hips = [b for b in path if _classify(b) == (None, "hips") and above_all(b, legs)]
+    hips = [b for b in path if classify(b) == (None, "hips") and above_all(b, legs)]
     if hips:
         joints["Hips"] = hips[0]
     else:
@@ -564,7 +487,7 @@ def _generic_mapping(bones: Bones) -> dict[str, str]:
         if common and any(k in joints for k in legs):
             joints["Hips"] = common[-1]
     start = path.index(joints["Hips"]) + 1 if "Hips" in joints else 0
-    spine = [b for b in path[start:] if _classify(b) == (None, "spine") and above_all(b, arms)]
+    spine = [b for b in path[start:] if classify(b) == (None, "spine") and above_all(b, arms)]
     if len(spine) >= 2:
         joints["Spine"], joints["Spine2"] = spine[0], spine[-1]
         if len(spine) >= 3:
@@ -573,7 +496,7 @@ def _generic_mapping(bones: Bones) -> dict[str, str]:
         joints["Spine"] = spine[0]
     top = next((joints[j] for j in ("Spine2", "Spine") if j in joints), None)
     below = path[path.index(top) + 1:] if top is not None else path[start:]
-    necks = [b for b in below if _classify(b) == (None, "neck")]
+    necks = [b for b in below if classify(b) == (None, "neck")]
     if necks:
         joints["Neck"] = necks[0]
     elif head_from_chain:  # a DEF-spine chain whose last bone is the head: the one below it is the neck
@@ -706,5 +629,5 @@ def match_extra_bones(source_bones: Bones, source_mapping: BoneMapping,
 
 __all__ = [
     "BoneMapping", "FORMAT_VERSION", "PRESET_DIR", "detect_mapping", "list_presets",
-    "load_preset", "match_extra_bones", "normalize_name", "validate_mapping",
+    "load_preset", "match_extra_bones", "validate_mapping",
 ]

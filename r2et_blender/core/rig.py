@@ -18,7 +18,7 @@ from . import kinematics
 from . import quaternion as Q
 from . import skeleton as S
 from .errors import RigError
-from .mapping import normalize_name
+from .bone_names import normalize_name
 from .tpose import TPoseAlignment, align_to_tpose
 from .types import Character, Motion, RetargetResult, Rig
 
