@@ -7,7 +7,6 @@ everything around the networks. This module imports torch only when a torch meth
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,13 +15,35 @@ from . import inference
 from .inference import DEFAULT_SMOOTHING_S, InferenceSettings
 from .numpy_networks import NumpyR2ET
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .torch_model import R2ET
-
 __all__ = ["R2ETMethod", "NumpyR2ETMethod", "load_weights", "make_method"]
 
 
-class R2ETMethod(InferenceSettings):
+class _Method(InferenceSettings):
+    """What both methods share: the registry's names and the settings of :class:`InferenceSettings`
+    (strength None: the model's default; meta None: the model's; chunk_frames None: the backend's
+    :attr:`CHUNK_FRAMES`)."""
+
+    name = "r2et"
+    label = "R²ET"
+    description = "Residual retargeting network (R²ET, CVPR 2023): skeleton- and shape-aware"
+    CHUNK_FRAMES = 1024
+
+    def __init__(self, model, strength: float | None = None, joint_weights=None, joint_modes=None,
+                 source_shape=None, chunk_frames: int | None = None, meta: dict | None = None,
+                 smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
+                 contact_step: bool = True, checks: bool = True):
+        self.model = model
+        default_strength, default_meta = self._defaults(model)
+        self._set_inference(default_strength if strength is None else strength, joint_weights, joint_modes,
+                            source_shape, self.CHUNK_FRAMES if chunk_frames is None else chunk_frames, smoothing_s,
+                            default_meta if meta is None else (meta or {}), guard, contact_step, checks)
+
+    def _defaults(self, model) -> tuple[float, dict]:
+        """(default strength, default meta) of ``model``."""
+        return model.strength, model.meta
+
+
+class R2ETMethod(_Method):
     """R²ET (the torch networks, :class:`.torch_model.R2ET`) behind the
     :class:`~..core.methods.RetargetMethod` interface.
 
@@ -39,17 +60,10 @@ class R2ETMethod(InferenceSettings):
     are blend settings: w/oGW = ``strength=0``; w/oW = ``joint_modes="fixed"`` (weights 1).
     """
 
-    name = "r2et"
-    label = "R²ET"
-    description = "Residual retargeting network (R²ET, CVPR 2023): skeleton- and shape-aware"
+    CHUNK_FRAMES = 2048
 
-    def __init__(self, model: R2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
-                 source_shape=None, chunk_frames: int = 2048, meta: dict | None = None,
-                 smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
-                 contact_step: bool = True, checks: bool = True):
-        self.model = model
-        self._set_inference(model.config.strength if strength is None else strength, joint_weights, joint_modes,
-                            source_shape, chunk_frames, smoothing_s, meta or {}, guard, contact_step, checks)
+    def _defaults(self, model) -> tuple[float, dict]:
+        return model.config.strength, {}
 
     @classmethod
     def from_file(cls, path, **kwargs) -> "R2ETMethod":
@@ -90,7 +104,7 @@ class R2ETMethod(InferenceSettings):
             model.train(was_training)
 
 
-class NumpyR2ETMethod(InferenceSettings):
+class NumpyR2ETMethod(_Method):
     """R²ET behind the :class:`~..core.methods.RetargetMethod` interface, torch-free
     (:class:`.numpy_networks.NumpyR2ET`).
 
@@ -100,19 +114,7 @@ class NumpyR2ETMethod(InferenceSettings):
     (scaled by h_B / h_A); inputs are rounded to float32 like the torch method's.
     """
 
-    name = "r2et"
-    label = "R²ET"
-    description = "Residual retargeting network (R²ET, CVPR 2023): skeleton- and shape-aware"
     backend = "numpy"
-
-    def __init__(self, model: NumpyR2ET, strength: float | None = None, joint_weights=None, joint_modes=None,
-                 source_shape=None, chunk_frames: int = 1024, meta: dict | None = None,
-                 smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
-                 contact_step: bool = True, checks: bool = True):
-        self.model = model
-        self._set_inference(model.strength if strength is None else strength, joint_weights, joint_modes,
-                            source_shape, chunk_frames, smoothing_s, model.meta if meta is None else meta, guard,
-                            contact_step, checks)
 
     @classmethod
     def from_file(cls, path, dtype=np.float32, **kwargs) -> "NumpyR2ETMethod":
