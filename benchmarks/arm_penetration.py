@@ -27,7 +27,7 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from r2et_blender.bench import cli, runner
+    from r2et_blender.evaluation import cli, runner
     from r2et_blender.core import metrics, methods
     from r2et_blender.core.types import Motion
     from r2et_blender.dataset import bandai

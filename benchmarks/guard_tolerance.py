@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 def main() -> int:
     import torch
 
-    from r2et_blender.bench import cli, runner
+    from r2et_blender.evaluation import cli, runner
     from r2et_blender.core import methods
     from r2et_blender.dataset import bandai
 

@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from r2et_blender.bench import cli, runner
+    from r2et_blender.evaluation import cli, runner
     from r2et_blender.r2et.methods import R2ETMethod
 
     model = load(args.weights)

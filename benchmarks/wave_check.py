@@ -5,7 +5,7 @@ moves from Copy's (cm) and how far the spine, neck and head turn from Copy's dir
     .venv/bin/python benchmarks/wave_check.py [CLIP.bvh] [--methods r2et,r2et_no_checks]
 
 Default clip: dataset-1_bye_feminine_001.bvh from the dataset cache (python -m r2et_blender
-dataset unpacks it) or ../shared's archive. Runs through the one data path (bench.cli loaders).
+dataset unpacks it) or ../shared's archive. Runs through the one data path (evaluation.cli loaders).
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
         torch.set_num_threads(1)
     except ImportError:
         pass
-    from r2et_blender.bench import cli
+    from r2et_blender.evaluation import cli
     from r2et_blender.core import kinematics, skeleton
     from r2et_blender.core.harm_metrics import torso_change_deg
     from r2et_blender.core.methods import get_method

@@ -39,7 +39,7 @@ _IGNORE = shutil.ignore_patterns(
 TOOL_PATHS: tuple[str, ...] = (
     "training",                   # training the networks (needs torch)
     "dataset",                    # building the training/validation cache
-    "bench",                      # the benchmark
+    "evaluation",                 # the quality benchmark
     "assets",                     # the character builder and its cards (needs anny)
     "demo.py",                    # the repository's demo (bundled characters live in the repository)
     "blender/figures.py",         # figure renderers of the demo and the README

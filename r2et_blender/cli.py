@@ -306,7 +306,7 @@ def run_mapping(args: argparse.Namespace) -> int:
 SUBPROGRAMS = {
     "demo": ("demo", "the embedded default: demo motion onto a bundled bulky character"),
     "dataset": ("dataset.build", "build the training/validation cache from ../shared"),
-    "bench": ("bench.cli", "benchmark methods on motions × characters (Table 1 measures)"),
+    "bench": ("evaluation.cli", "benchmark methods on motions × characters (Table 1 measures)"),
     "train": ("training.cli", "train the R²ET networks (stage 1, stage 2 or both) on the dataset cache"),
 }
 """Subcommands that own their whole argument list (``r2et demo --help`` shows theirs)."""

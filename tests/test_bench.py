@@ -12,7 +12,7 @@ from r2et_blender.core import metrics, quaternion as Q
 @pytest.fixture(scope="module")
 def bench_inputs(tmp_path_factory, bandai_clip):
     from conftest import export_test_character
-    from r2et_blender.bench import cli
+    from r2et_blender.evaluation import cli
 
     out = tmp_path_factory.mktemp("bench_chars")
     files = [export_test_character(out / "slim.glb", convention="mixamo", rest="T", height=1.65, width_scale=0.85),
@@ -23,7 +23,7 @@ def bench_inputs(tmp_path_factory, bandai_clip):
 
 
 def test_copy_onto_itself_scores_zero(bench_inputs):
-    from r2et_blender.bench import runner
+    from r2et_blender.evaluation import runner
 
     characters, motions, _ = bench_inputs
     res = runner.evaluate(motions, characters, ["copy"], pairs=[("slim", "slim")], max_windows=1,
@@ -35,8 +35,8 @@ def test_copy_onto_itself_scores_zero(bench_inputs):
 
 
 def test_broken_method_penetrates_more(bench_inputs):
-    from r2et_blender.bench import runner
-    from r2et_blender.bench.sanity import ArmsIntoBody
+    from r2et_blender.evaluation import runner
+    from r2et_blender.evaluation.sanity import ArmsIntoBody
 
     from r2et_blender.core.demo_motion import demo_motion
 
@@ -116,7 +116,7 @@ def test_optim_baseline_improves_on_copy(bench_inputs):
     """The per-clip optimisation lowers the semantic error and does not add penetration."""
     import torch
 
-    from r2et_blender.bench import runner
+    from r2et_blender.evaluation import runner
     from r2et_blender.core.demo_motion import demo_motion
     from r2et_blender.training.optim import OptimRetarget
 
@@ -132,7 +132,7 @@ def test_optim_baseline_improves_on_copy(bench_inputs):
 
 
 def test_method_registry_without_weights_offers_copy_and_optim():
-    from r2et_blender.bench import runner
+    from r2et_blender.evaluation import runner
     from r2et_blender.core import methods
 
     runner.register_tool_methods()  # the benchmark's own baseline, never the add-on's
@@ -146,7 +146,7 @@ def test_method_registry_without_weights_offers_copy_and_optim():
 
 def test_merge_results_joins_methods_of_one_protocol_only():
     import pytest
-    from r2et_blender.bench.cli import merge_results
+    from r2et_blender.evaluation.cli import merge_results
 
     base = {"windows": 3, "pairs_per_window": 2, "frame_step": 4, "pairs": [["a", "b"]], "motions": [],
             "methods": {"copy": {"all": {"x": 1}}}, "traces": {"copy": {}}, "wall_seconds": 2.0}
@@ -161,7 +161,7 @@ def test_merge_results_joins_methods_of_one_protocol_only():
 
 
 def test_action_group_of_clip_names():
-    from r2et_blender.bench import runner
+    from r2et_blender.evaluation import runner
 
     assert runner.action_group("dataset-1_raise-up-both-hands_feminine_016@40") == "raise-up-both-hands"
     assert runner.action_group("dataset-2_run_youthful_006") == "run"

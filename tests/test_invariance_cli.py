@@ -1,7 +1,7 @@
 """Invariance through the command line, on real files: a Bandai Namco BVH written in other units
 or far from the origin, and a target in centimetres or far away, give the same retargeted pose
 (every joint within 0.1°) as the reference run; the root trajectory follows the target exactly.
-Each output is read back through the one data path (bench.cli.load_file_motions).
+Each output is read back through the one data path (evaluation.cli.load_file_motions).
 
 The places stop at a kilometre here (the core's property tests, tests/test_invariance.py, go to
 10⁴ m): Blender holds poses in float32, so at 10⁴ m its own pose matrices are good to about a
@@ -79,7 +79,7 @@ def _scaled_target(path, scale: float):
 
 
 def _run(folder, source, target, name):
-    from r2et_blender.bench import cli as bench_cli
+    from r2et_blender.evaluation import cli as bench_cli
     from r2et_blender.cli import main
 
     out = folder / f"out_{name}.blend"

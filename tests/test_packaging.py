@@ -111,7 +111,7 @@ def test_zip_is_the_add_on(built_extension_zip):
     models = {p.relative_to(REPO_ROOT).as_posix() for p in (REPO_ROOT / "models").rglob("*")
               if p.is_file() and not p.name.startswith(".")}
     assert files == code | models | {"blender_manifest.toml"}, sorted(files ^ (code | models | {"blender_manifest.toml"}))
-    for tool in ("training/trainer.py", "dataset/build.py", "bench/runner.py", "assets/build_characters.py",
+    for tool in ("training/trainer.py", "dataset/build.py", "evaluation/runner.py", "assets/build_characters.py",
                  "demo.py", "blender/figures.py", "blender/contact_sheet.py", "build_extension.py"):
         assert (PACKAGE_DIR / tool).is_file(), f"{tool} moved: update build_extension.TOOL_PATHS"
         assert tool not in files
@@ -124,7 +124,7 @@ def test_add_on_modules_never_import_the_tools():
     """No module that ships in the zip imports a tool package at import time or in a function."""
     import re
 
-    pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|bench|assets|demo|figures|contact_sheet)\b",
+    pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|evaluation|assets|demo|figures|contact_sheet)\b",
                          re.MULTILINE)
     offenders = []
     for rel in _source_files("**/*.py"):

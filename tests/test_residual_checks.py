@@ -182,7 +182,7 @@ REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 def wave_results(bandai_clip):
     """A real Bandai Namco clip (a wave) read from its BVH onto the bundled average-build man, with
     Copy and the default R²ET (the numpy backend: what stock Blender runs)."""
-    from r2et_blender.bench import cli
+    from r2et_blender.evaluation import cli
     from r2et_blender.core.methods import get_method, set_backend
 
     motion = cli.load_file_motions([bandai_clip("dataset-1_bye_feminine_001.bvh")])[0].motion
