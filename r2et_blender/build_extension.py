@@ -42,8 +42,7 @@ TOOL_PATHS: tuple[str, ...] = (
     "evaluation",                 # the quality benchmark
     "assets",                     # the character builder and its cards (needs anny)
     "demo.py",                    # the repository's demo (bundled characters live in the repository)
-    "blender/figures.py",         # figure renderers of the demo and the README
-    "blender/contact_sheet.py",
+    "figures",                    # figure renderers of the demo, the README and the benchmark
     "build_extension.py",         # this builder
     "__main__.py",                # ``python -m r2et_blender`` (the add-on has the ``r2et`` command)
 )

@@ -4,7 +4,7 @@ a bulky one, written as .blend + .glb with a contact sheet (source beside result
 ``python -m r2et_blender demo [--out DIR] [--performer FILE] [--target FILE] [--method auto]
 [--weights FILE] [--readme-images DIR]``
 
-When the method is R²ET it also renders two figures (:mod:`.blender.figures`):
+When the method is R²ET it also renders two figures (:mod:`.figures.grids`):
 
 - ``before_after.png``: the key poses (arms folded, hands on the belly, clapping) of the
   performer, the Copy result and the R²ET result, one labelled panel each (rows: poses);
@@ -134,7 +134,8 @@ def render_demo_figures(scene, source, tgt, out: Path, *, panel: int = FIGURE_PA
     them) and render ``before_after.png`` and ``balance_sweep.png`` into ``out``."""
     import bpy
 
-    from .blender import figures, pipeline
+    from .blender import pipeline
+    from .figures import grids as figures
 
     frames = figure_frames()
     copy_obj = _duplicate(scene, tgt, "figure_copy")
@@ -179,7 +180,8 @@ def run_demo(out: Path, *, performer: str | None = None, target: str | None = No
     given. ``readme_images`` without R²ET is an error (raised before anything is done)."""
     import bpy
 
-    from .blender import contact_sheet, file_io, key_writer, pipeline, scene_reader
+    from .blender import file_io, key_writer, pipeline, scene_reader
+    from .figures import contact_sheet
     from .core import methods
     from .core.demo_motion import DEMO_SEGMENTS, demo_motion
     from .core.errors import R2ETError

@@ -112,7 +112,7 @@ def test_zip_is_the_add_on(built_extension_zip):
               if p.is_file() and not p.name.startswith(".")}
     assert files == code | models | {"blender_manifest.toml"}, sorted(files ^ (code | models | {"blender_manifest.toml"}))
     for tool in ("training/trainer.py", "dataset/build.py", "evaluation/runner.py", "assets/build_characters.py",
-                 "demo.py", "blender/figures.py", "blender/contact_sheet.py", "build_extension.py"):
+                 "demo.py", "figures/grids.py", "figures/contact_sheet.py", "build_extension.py"):
         assert (PACKAGE_DIR / tool).is_file(), f"{tool} moved: update build_extension.TOOL_PATHS"
         assert tool not in files
     assert built_extension_zip.stat().st_size <= ZIP_BUDGET_BYTES, built_extension_zip.stat().st_size

@@ -15,7 +15,8 @@ from .runner import windows_of
 def render_trace_sheet(results: dict, characters, motions, out: Path, max_frames: int = 4) -> Path | None:
     import bpy
 
-    from ..blender import contact_sheet, file_io, key_writer, scene_reader
+    from ..blender import file_io, key_writer, scene_reader
+    from ..figures import contact_sheet
 
     traces = results.get("traces") or {}
     if not traces:

@@ -1,6 +1,6 @@
 """Contact sheets: Workbench renders of chosen frames of a .blend, tiled into one PNG.
 
-``python -m r2et_blender.blender.contact_sheet FILE.blend OUT.png --frames 10 50 90 [--columns 3]``
+``python -m r2et_blender.figures.contact_sheet FILE.blend OUT.png --frames 10 50 90 [--columns 3]``
 
 Rendering runs in a child process (Workbench aborts the whole process where no EGL is
 available); if Workbench fails there, Cycles on the CPU is tried. The camera is orthographic,
@@ -151,7 +151,7 @@ def render_contact_sheet(blend: Path, out: Path, frames: list[int], *, columns: 
     for engine in ("BLENDER_WORKBENCH", "CYCLES"):
         for old in work.glob("*.png"):
             old.unlink()
-        cmd = [sys.executable, "-m", "r2et_blender.blender.contact_sheet", "--child", str(blend), str(work),
+        cmd = [sys.executable, "-m", "r2et_blender.figures.contact_sheet", "--child", str(blend), str(work),
                "--engine", engine, "--frames", *map(str, frames), "--labels", json.dumps(labels or {}),
                "--size", str(size)]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=Path(__file__).resolve().parents[2])

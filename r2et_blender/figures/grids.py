@@ -1,6 +1,6 @@
 """Figures: grids of labelled Workbench renders, one character (or several) per panel.
 
-``python -m r2et_blender.blender.figures STAGE.blend SPEC.json``
+``python -m r2et_blender.figures.grids STAGE.blend SPEC.json``
 
 A figure is a list of panels tiled row-major into one PNG; each panel renders only the meshes deformed
 by the armatures it names (every other mesh of the figures is hidden) at one frame, with a label
@@ -230,7 +230,7 @@ def render_figures(stage: Path, figures: list[dict], out_dir: Path, *, timeout: 
         for engine in ("BLENDER_WORKBENCH", "CYCLES"):
             for old in work.glob("*.png"):
                 old.unlink()
-            cmd = [sys.executable, "-m", "r2et_blender.blender.figures", "--child", str(stage), str(spec_file),
+            cmd = [sys.executable, "-m", "r2et_blender.figures.grids", "--child", str(stage), str(spec_file),
                    "--panels", str(work), "--engine", engine]
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
                                   cwd=Path(__file__).resolve().parents[2])
