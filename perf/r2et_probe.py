@@ -1,8 +1,8 @@
 """Quick look at R²ET weights or a training checkpoint on the validation split (minutes, not the
 full benchmark): Copy against the R²ET variants on a few windows.
 
-    .venv/bin/python benchmarks/r2et_probe.py runs/NAME/checkpoint.pt --skeleton --windows 40
-    .venv/bin/python benchmarks/r2et_probe.py runs/NAME/final.pt --windows 8 --pairs 3
+    .venv/bin/python perf/r2et_probe.py runs/NAME/checkpoint.pt --skeleton --windows 40
+    .venv/bin/python perf/r2et_probe.py runs/NAME/final.pt --windows 8 --pairs 3
 
 ``--skeleton``: semantic error and jitter of the skeleton-aware module alone (w/oGW), no meshes
 (about 20 s); mean, median, 90th percentile and the share of samples better than Copy.

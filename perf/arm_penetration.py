@@ -2,7 +2,7 @@
 onto each other character of the validation cast: Copy, R²ET w/oGW (q^γ), R²ET without the
 contact guard and R²ET, through the benchmark's own measures (``core.metrics``).
 
-    .venv/bin/python benchmarks/arm_penetration.py --window dataset-1_bye_old_001@0 --source stocky_man [--arm left_arm]
+    .venv/bin/python perf/arm_penetration.py --window dataset-1_bye_old_001@0 --source stocky_man [--arm left_arm]
 
 Prints one row per target: the share (%) of the arm's vertices inside the posed torso and head,
 every 4th frame, per method. Needs the dataset cache (``python -m r2et_blender dataset``).

@@ -1,7 +1,7 @@
 """Benchmark: the balance slider path (re-blend of cached R²ET intermediates + rewrite of the
 rotation keys of the bones the blend moves) for 1,000 frames. Target: ≤ 30 ms.
 
-Run: .venv/bin/python benchmarks/reblend.py [--frames 1000] [--repeat 20] [--convention mixamo]
+Run: .venv/bin/python perf/reblend.py [--frames 1000] [--repeat 20] [--convention mixamo]
 Builds a synthetic test character (tests/rigs.py, fingers and twist bones included), writes a
 synthetic R²ET result (q_sem, q_shape on the 10 shape joints, gate w) through the key writer and
 the balance cache exactly as ``pipeline.retarget_objects`` does, then times

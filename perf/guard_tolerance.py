@@ -3,7 +3,7 @@ the body, REST, and how much deeper than q^γ the shape correction may take a ha
 beyond that, STEP) on a cached split, through the benchmark's runner: R²ET without the guard,
 then with each setting, on the same windows and pairs as ``bench --split``.
 
-    .venv/bin/python benchmarks/guard_tolerance.py --split train --settings 0.02:0.005,0.03:0.005 [--weights models/r2et_cpu.pt]
+    .venv/bin/python perf/guard_tolerance.py --split train --settings 0.02:0.005,0.03:0.005 [--weights models/r2et_cpu.pt]
 
 Prints one row per variant (penetration %, contact cm, kept %, semantic ×1000) and writes
 ``--out``/results.json. Needs the dataset cache (``python -m r2et_blender dataset``).

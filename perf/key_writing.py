@@ -1,6 +1,6 @@
 """Benchmark: write 1,000 frames × 22 bones as keys through the key writer (bulk foreach_set).
 
-Run: .venv/bin/python benchmarks/key_writing.py [--frames 1000] [--repeat 5]
+Run: .venv/bin/python perf/key_writing.py [--frames 1000] [--repeat 5]
 Prints the best and median wall time of ``key_writer.write_result`` on a synthetic
 Mixamo-named character (fingers included, so the rig has more than 22 bones; the 22 mapped
 bones get one key per frame per channel, the others one rest key).

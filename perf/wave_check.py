@@ -2,7 +2,7 @@
 average-build man, Copy against R²ET with and without the checks: how far each hand's height
 moves from Copy's (cm) and how far the spine, neck and head turn from Copy's directions (°).
 
-    .venv/bin/python benchmarks/wave_check.py [CLIP.bvh] [--methods r2et,r2et_no_checks]
+    .venv/bin/python perf/wave_check.py [CLIP.bvh] [--methods r2et,r2et_no_checks]
 
 Default clip: dataset-1_bye_feminine_001.bvh from the dataset cache (python -m r2et_blender
 dataset unpacks it) or ../shared's archive. Runs through the one data path (evaluation.cli loaders).

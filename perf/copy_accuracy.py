@@ -1,6 +1,6 @@
 """Benchmark: how well Copy reproduces the source's world bone directions.
 
-Run: .venv/bin/python benchmarks/copy_accuracy.py [CLIP.bvh ...]
+Run: .venv/bin/python perf/copy_accuracy.py [CLIP.bvh ...]
 Without arguments it unpacks the two clips of tests/test_copy_bandai.py from
 ../shared/data/motions/bandai-namco/dataset-1-subset.tar.xz into a temporary folder. For each clip
 and each test character (Mixamo T-pose, Unreal A-pose in cm, Rigify A-pose Y-up) it prints the

@@ -1,7 +1,7 @@
 """Benchmark: one full retarget (read, infer, write) of 1,000 frames onto a bundled skinned
 character through ``pipeline.retarget_objects``, per method, with seconds per stage.
 
-Run: .venv/bin/python benchmarks/full_retarget.py [--frames 1000] [--repeat 3] [--methods copy,r2et_torch,r2et_numpy]
+Run: .venv/bin/python perf/full_retarget.py [--frames 1000] [--repeat 3] [--methods copy,r2et_torch,r2et_numpy]
      [--source thin_woman] [--target obese_man] [--target-vertices 15000] [--profile r2et_numpy]
 
 The source (a bundled character, with its skinned mesh) plays the project's demo motion
