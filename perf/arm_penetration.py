@@ -10,15 +10,10 @@ every 4th frame, per method. Needs the dataset cache (``python -m r2et_blender d
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
-from pathlib import Path
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
-os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp())
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import _env  # Blender user folder, cache, sys.path (perf/_env.py)
+ROOT = _env.ROOT
 
 METHODS = ("copy", "r2et_wo_gw", "r2et_no_guard", "r2et")
 

@@ -8,16 +8,13 @@ largest per-segment median and 95th-percentile angle error (degrees) over all fr
 """
 from __future__ import annotations
 
-import os
 import sys
 import tarfile
 import tempfile
 from pathlib import Path
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
-os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp())
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
+import _env  # Blender user folder, cache, sys.path (perf/_env.py)
+ROOT = _env.ROOT
 
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402

@@ -12,15 +12,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
-os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp())
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import _env  # Blender user folder, cache, sys.path (perf/_env.py)
+ROOT = _env.ROOT
 
 
 def main() -> int:

@@ -22,7 +22,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+import _env  # Blender user folder, cache, sys.path (perf/_env.py)
+
+REPO = _env.ROOT
 
 
 def load(path: Path):

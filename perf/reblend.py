@@ -11,16 +11,10 @@ its update callback, and the same re-blend with animated settings (strength and 
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
-import sys
-import tempfile
 import time
-from pathlib import Path
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp())
-os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp())
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import _env  # noqa: F401  (Blender user folder, cache, sys.path: perf/_env.py)
 
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402

@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+import _env  # Blender user folder, cache, sys.path (perf/_env.py)
+
+REPO = _env.ROOT
 CLIP = "dataset-1_bye_feminine_001.bvh"
 
 
