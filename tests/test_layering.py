@@ -182,6 +182,6 @@ def test_the_add_on_imports_no_tool():
     for m in sorted(set(MODULES) - tools):
         for t, _top in GRAPH[m]:
             inner = _internal(t)
-            if (inner in tools) or t.split(".")[0] in ("benchmarks", "perf", "scripts", "tests"):
+            if (inner in tools) or t.split(".")[0] in ("perf", "scripts", "tests"):
                 offenders.append(f"{m} imports {t}")
     assert not offenders, offenders

@@ -4,10 +4,9 @@ target's body than the semantic pose q^γ had it.
 Why: the shape-aware limb networks learned from the training motions where hands touch the body,
 almost always in front (folded arms, hands on the belly). On a contact they rarely saw, such as a
 hand resting on the lower back, they can move the hand the way they learned, forward, which is
-into the back (``benchmarks/arm_penetration.py``: the validation clip ``bye_old`` performed by
-``stocky_man`` had 63–77 % of the left arm's vertices inside each of the six targets' bodies;
-Copy has 0–3 % on four of them). The networks cannot be asked on every user file whether they
-generalised; this check can.
+into the back (measured with ``perf/arm_penetration.py`` on the validation clip ``bye_old``
+performed by ``stocky_man``; the figures: ``docs/training.md``). The networks cannot be asked on
+every user file whether they generalised; this check can.
 
 What it does, per frame and per arm (the hand and forearm regions of
 :mod:`.contact_features`, measured on the target's coarse body hulls):
@@ -56,7 +55,7 @@ DEFAULT_REST_M: tuple[float, float] = (0.03, 0.0)
 """How deep (metres) a hand and a forearm may lie inside the coarse hulls whatever q^γ did: a
 hand that rests on the body lies a little inside them (the limb networks were trained to put a
 touching hand's nearest vertex on the surface); a forearm inside the body means the arm goes
-through it. Chosen on the training split (``benchmarks/guard_tolerance.py --split train``): the
+through it. Chosen on the training split (``perf/guard_tolerance.py --split train``): the
 tightest setting whose contact error stayed within 5 % of the unguarded networks'."""
 DEFAULT_SPREAD_FRAMES = 3
 

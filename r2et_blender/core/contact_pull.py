@@ -6,8 +6,7 @@ forearm is from the body under q^γ and the body's outward normal there, in the 
 turn that into a correction, a network must still work out which rotation of which arm joint
 moves the region along the normal, and that depends on the whole arm's pose: a mapping it learned
 on the training motions' poses and that did not carry over to another capture session's poses
-(the probe with the training characters on the validation motions: contact error −28 % with the
-gate at 1, where the training motions read −77 %). These inputs hand it that derivative, the
+(the probe's figures: ``docs/training.md``). These inputs hand it that derivative, the
 same way :mod:`.semantic_inputs` hands ΔF_s the semantic loss's:
 
 for each region r (:data:`.contact_features.REGIONS`) and each joint j the shape module turns on

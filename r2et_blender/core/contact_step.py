@@ -4,12 +4,11 @@ target's hands on its body on the frames where the performer's hands touch the p
 ``r2et_no_step`` method, turns it off).
 
 Why: the limb networks learned where a touching hand should go from the training motions, and
-that mapping did not carry over to the other capture session of the validation split (the probe
-of ``benchmarks/r2et_probe.py``, 28 windows × 2 pairs: touching hands 2.09 cm from the body with
-Copy, 1.83 cm with full R²ET, 2.06 cm with the shape module at full weight; on the training
-motions the same networks reach 1.23 cm). What the networks are asked to do there is geometric
-and known per frame: the performer's hand touches its body, so the target's hand should touch
-the target's body. This step does that directly, one pass, no per-clip optimisation.
+that mapping did not carry over to the other capture session of the validation split (measured
+with ``perf/r2et_probe.py``; the figures are in ``docs/training.md``). What the networks are asked
+to do there is geometric and known per frame: the performer's hand touches its body, so the
+target's hand should touch the target's body. This step does that directly, one pass, no
+per-clip optimisation.
 
 What it does, per frame and hand (the hand regions of :mod:`.contact_features`, on the coarse
 body hulls of the target's and the performer's meshes):

@@ -3,9 +3,8 @@ reference feeds it the source rotations and the two skeletons only).
 
 With only the local rotations as input, ΔF_s has to work out from scratch where every joint ends
 up on both skeletons before it can tell which joint distances the Copy distorts; the trained cpu
-networks never learned that (semantic error −3 % against Copy on the validation split, −7..−11 %
-on training pairs, where a per-clip optimisation of the same objective reaches −61 %). These
-inputs hand it, in one pass and without any iteration, what it needs:
+networks never learned that (the figures: ``docs/training.md``). These inputs hand it, in one
+pass and without any iteration, what it needs:
 
 - ``torque`` (3 per joint): the gradient of the semantic loss (:func:`semantic_loss`, the
   training's L_sem and the benchmark's measure) of the Copy on the target skeleton with respect to
@@ -17,8 +16,7 @@ inputs hand it, in one pass and without any iteration, what it needs:
   root's frame, divided by the target skeleton's size (sum of its bone lengths) and multiplied by
   :data:`POSITION_SCALE`.
 
-The scales bring both to a standard deviation near 1 on training pairs (measured: torque 0.9,
-position 0.7). Positions in the
+The scales bring both to a standard deviation near 1 on training pairs. Positions in the
 canonical frame (Y up, metres); rotations local, T-pose relative, ``(w, x, y, z)``. The numpy
 and torch (:func:`..r2et.torch_inputs.semantic_inputs_torch`) versions compute the same numbers (tests compare them, and the torque against autograd).
 """
