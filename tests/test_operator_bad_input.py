@@ -80,6 +80,31 @@ def test_custom_pt_reaches_every_variant(installed_extension, custom_model):
         assert all(torch.equal(got[k], v) for k, v in want.items()), f"{name} does not use the Model File"
 
 
+def test_custom_npz_reaches_every_variant(installed_extension, random_r2et_npz):
+    """A .npz Model File on the numpy backend reaches every R²ET variant too (one table, one
+    registration for every way of choosing weights)."""
+    import bpy
+    import numpy as np
+
+    methods = _ext(installed_extension, "core.methods")
+    variants = _ext(installed_extension, "r2et.variants")
+    prefs = bpy.context.preferences.addons[installed_extension.__name__].preferences
+    prefs.backend = "numpy"
+    prefs.model_file = str(random_r2et_npz)
+    try:
+        assert prefs.status == "", prefs.status
+        _ext(installed_extension, "blender.preferences").apply(bpy.context)
+        with np.load(random_r2et_npz, allow_pickle=False) as data:
+            want = {k: data[k] for k in data.files if not k.startswith(("__", "normalization."))}
+        for name in variants.R2ET_VARIANTS:
+            got = methods.get_method(name).model.arrays
+            assert set(got) == set(want) and all(np.array_equal(got[k], v) for k, v in want.items()), \
+                f"{name} does not use the Model File"
+    finally:
+        prefs.model_file = ""
+        prefs.backend = "auto"
+
+
 def test_target_without_body_is_said(scene, installed_extension, random_r2et_npz):
     """R²ET onto an armature whose mesh is not bound to it: the run says so."""
     import bpy
