@@ -19,21 +19,33 @@ from pathlib import Path
 import numpy as np
 
 
+def world_bounds(scene, meshes, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest, highest) world corner (Blender's frame, metres) of the evaluated ``meshes`` at
+    ``frame`` (the scene is left at that frame)."""
+    import bpy
+
+    scene.frame_set(frame)
+    dg = bpy.context.evaluated_depsgraph_get()
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for ob in meshes:
+        ev = ob.evaluated_get(dg)
+        me = ev.to_mesh()
+        co = np.empty(len(me.vertices) * 3, dtype=np.float32)
+        me.vertices.foreach_get("co", co)
+        ev.to_mesh_clear()
+        m = np.array(ob.matrix_world)
+        co = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+        lo, hi = np.minimum(lo, co.min(0)), np.maximum(hi, co.max(0))
+    return lo, hi
+
+
 def _fit_camera(scene, meshes, frames) -> None:
     import bpy
 
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    dg = bpy.context.evaluated_depsgraph_get()
     for f in frames:
-        scene.frame_set(f)
-        for ob in meshes:
-            ev = ob.evaluated_get(dg)
-            me = ev.to_mesh()
-            co = np.empty(len(me.vertices) * 3, dtype=np.float32)
-            me.vertices.foreach_get("co", co)
-            ev.to_mesh_clear()
-            co = co.reshape(-1, 3) @ np.array(ob.matrix_world)[:3, :3].T + np.array(ob.matrix_world)[:3, 3]
-            lo, hi = np.minimum(lo, co.min(0)), np.maximum(hi, co.max(0))
+        f_lo, f_hi = world_bounds(scene, meshes, f)
+        lo, hi = np.minimum(lo, f_lo), np.maximum(hi, f_hi)
     centre = (lo + hi) / 2
     cam_data = bpy.data.cameras.new("r2et_sheet_camera")
     cam_data.type = "ORTHO"

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .contact_sheet import world_bounds
+
 TEXT_SIZE = 0.06
 """Label text height as a share of the panel's height."""
 
@@ -46,22 +48,6 @@ def _meshes_of(scene, armature_name: str) -> list:
     return out
 
 
-def _bounds(scene, meshes, frame: int) -> tuple[np.ndarray, np.ndarray]:
-    import bpy
-
-    scene.frame_set(frame)
-    dg = bpy.context.evaluated_depsgraph_get()
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for ob in meshes:
-        ev = ob.evaluated_get(dg)
-        me = ev.to_mesh()
-        co = np.empty(len(me.vertices) * 3, dtype=np.float32)
-        me.vertices.foreach_get("co", co)
-        ev.to_mesh_clear()
-        m = np.array(ob.matrix_world)
-        co = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
-        lo, hi = np.minimum(lo, co.min(0)), np.maximum(hi, co.max(0))
-    return lo, hi
 
 
 def _text(scene, name: str, size: float, align_x: str, align_y: str):
@@ -113,7 +99,7 @@ def _render_figure(scene, fig: dict, out_dir: Path, index: int) -> None:
     everything = {ob.name: ob for ob in scene.objects if ob.type == "MESH"}  # the panel's shown, the rest hidden
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for p in panels:
-        a, b = _bounds(scene, [ob for name in p["show"] for ob in shown[name]], int(p["frame"]))
+        a, b = world_bounds(scene, [ob for name in p["show"] for ob in shown[name]], int(p["frame"]))
         lo, hi = np.minimum(lo, a), np.maximum(hi, b)
 
     # Vertical band of the union's height, room for the label's lines at the top.
