@@ -30,11 +30,7 @@ from pathlib import Path
 
 MANIFEST_NAME = "blender_manifest.toml"
 
-PACKAGE_DIR = Path(__file__).resolve().parent
-"""The ``r2et_blender`` package directory (becomes the root of the extension)."""
-
-REPO_ROOT = PACKAGE_DIR.parent
-"""Repository root: holds ``blender_manifest.toml`` and ``models/``."""
+from .paths import PACKAGE_DIR, REPO_ROOT
 
 _IGNORE = shutil.ignore_patterns(
     "__pycache__", "*.pyc", "*.pyo", ".*", "*.egg-info", "*.zip", "*.blend[1-9]"
@@ -43,11 +39,10 @@ _IGNORE = shutil.ignore_patterns(
 TOOL_PATHS: tuple[str, ...] = (
     "training",                   # training the networks (needs torch)
     "dataset",                    # building the training/validation cache
-    "bench",                      # the benchmark
+    "evaluation",                 # the quality benchmark
     "assets",                     # the character builder and its cards (needs anny)
     "demo.py",                    # the repository's demo (bundled characters live in the repository)
-    "blender/figures.py",         # figure renderers of the demo and the README
-    "blender/contact_sheet.py",
+    "figures",                    # figure renderers of the demo, the README and the benchmark
     "build_extension.py",         # this builder
     "__main__.py",                # ``python -m r2et_blender`` (the add-on has the ``r2et`` command)
 )

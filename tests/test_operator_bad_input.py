@@ -46,8 +46,9 @@ def custom_model(installed_extension, random_r2et_npz, tmp_path):
     import bpy
     import torch
 
-    from r2et_blender.core.model import R2ET, preset_config
-    from r2et_blender.core.model_io import save_model
+    from r2et_blender.r2et.config import preset_config
+    from r2et_blender.r2et.torch_model import R2ET
+    from r2et_blender.r2et.model_io import save_model
 
     torch.manual_seed(3)
     model = R2ET(preset_config("cpu"))
@@ -65,24 +66,43 @@ def custom_model(installed_extension, random_r2et_npz, tmp_path):
 
 
 def test_custom_pt_reaches_every_variant(installed_extension, custom_model):
-    """Every R²ET variant (the one table, ``core.methods.VARIANTS``) runs the preferences' .pt."""
+    """Every R²ET variant (the one table, ``r2et.variants.VARIANTS``) runs the preferences' .pt."""
     import bpy
     import torch
 
     methods = _ext(installed_extension, "core.methods")
+    variants = _ext(installed_extension, "r2et.variants")
     _ext(installed_extension, "blender.preferences").apply(bpy.context)
     want = {k: v for k, v in custom_model.state_dict().items()}
-    assert len(methods.R2ET_VARIANTS) >= 5
-    for name in methods.R2ET_VARIANTS:
+    assert len(variants.R2ET_VARIANTS) >= 5
+    for name in variants.R2ET_VARIANTS:
         got = methods.get_method(name).model.state_dict()
         assert all(torch.equal(got[k], v) for k, v in want.items()), f"{name} does not use the Model File"
 
 
-def test_variant_tables_agree(installed_extension):
-    """The numpy backend registers the same variants as the core's one table."""
+def test_custom_npz_reaches_every_variant(installed_extension, random_r2et_npz):
+    """A .npz Model File on the numpy backend reaches every R²ET variant too (one table, one
+    registration for every way of choosing weights)."""
+    import bpy
+    import numpy as np
+
     methods = _ext(installed_extension, "core.methods")
-    numpy_model = _ext(installed_extension, "core.numpy_model")
-    assert tuple(numpy_model.VARIANTS) == tuple(methods.VARIANTS)
+    variants = _ext(installed_extension, "r2et.variants")
+    prefs = bpy.context.preferences.addons[installed_extension.__name__].preferences
+    prefs.backend = "numpy"
+    prefs.model_file = str(random_r2et_npz)
+    try:
+        assert prefs.status == "", prefs.status
+        _ext(installed_extension, "blender.preferences").apply(bpy.context)
+        with np.load(random_r2et_npz, allow_pickle=False) as data:
+            want = {k: data[k] for k in data.files if not k.startswith(("__", "normalization."))}
+        for name in variants.R2ET_VARIANTS:
+            got = methods.get_method(name).model.arrays
+            assert set(got) == set(want) and all(np.array_equal(got[k], v) for k, v in want.items()), \
+                f"{name} does not use the Model File"
+    finally:
+        prefs.model_file = ""
+        prefs.backend = "auto"
 
 
 def test_target_without_body_is_said(scene, installed_extension, random_r2et_npz):

@@ -13,8 +13,8 @@ import pytest
 
 import r2et_blender
 from r2et_blender import build_extension as bx
+from r2et_blender.paths import REPO_ROOT
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE_DIR = REPO_ROOT / "r2et_blender"
 
 
@@ -111,8 +111,8 @@ def test_zip_is_the_add_on(built_extension_zip):
     models = {p.relative_to(REPO_ROOT).as_posix() for p in (REPO_ROOT / "models").rglob("*")
               if p.is_file() and not p.name.startswith(".")}
     assert files == code | models | {"blender_manifest.toml"}, sorted(files ^ (code | models | {"blender_manifest.toml"}))
-    for tool in ("training/trainer.py", "dataset/build.py", "bench/runner.py", "assets/build_characters.py",
-                 "demo.py", "blender/figures.py", "blender/contact_sheet.py", "build_extension.py"):
+    for tool in ("training/trainer.py", "dataset/build.py", "evaluation/runner.py", "assets/build_characters.py",
+                 "demo.py", "figures/grids.py", "figures/contact_sheet.py", "build_extension.py"):
         assert (PACKAGE_DIR / tool).is_file(), f"{tool} moved: update build_extension.TOOL_PATHS"
         assert tool not in files
     assert built_extension_zip.stat().st_size <= ZIP_BUDGET_BYTES, built_extension_zip.stat().st_size
@@ -121,11 +121,10 @@ def test_zip_is_the_add_on(built_extension_zip):
 
 
 def test_add_on_modules_never_import_the_tools():
-    """No module that ships in the zip imports a tool package at import time or in a function
-    (the one exception, ``optim``, is registered only where the training package exists)."""
+    """No module that ships in the zip imports a tool package at import time or in a function."""
     import re
 
-    pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|bench|assets|demo|figures|contact_sheet)\b",
+    pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|evaluation|assets|demo|figures|contact_sheet)\b",
                          re.MULTILINE)
     offenders = []
     for rel in _source_files("**/*.py"):
@@ -134,8 +133,6 @@ def test_add_on_modules_never_import_the_tools():
         text = (PACKAGE_DIR / rel).read_text(encoding="utf-8")
         for m in pattern.finditer(text):
             line = text[m.start():text.find("\n", m.start())].strip()
-            if rel == "core/methods.py" and "training.optim" in line:
-                continue
             if rel == "cli.py":  # the subprograms, imported by name with a one-line error
                 continue
             offenders.append(f"{rel}: {line}")

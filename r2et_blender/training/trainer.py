@@ -14,8 +14,8 @@ Output folder (``--out``): ``config.json`` (the :class:`TrainConfig`), ``checkpo
 epoch: model, discriminator, optimisers, schedulers, RNG states, progress; written atomically,
 with ``checkpoint.json`` beside it), ``stage1.pt`` (the end of stage 1), ``losses.csv`` (one row
 per step), ``curves.png`` (updated every epoch), and at the end ``final.pt`` (model file,
-:func:`r2et_blender.core.model_io.save_model`) and ``final.npz``
-(:func:`~r2et_blender.core.model_io.export_numpy`).
+:func:`r2et_blender.r2et.model_io.save_model`) and ``final.npz``
+(:func:`~r2et_blender.r2et.model_io.export_numpy`).
 
 Reproducibility: the initial weights come from ``torch.manual_seed(seed)``; each epoch reseeds
 torch and builds its numpy Generator from ``(seed, stage, epoch)``, so the batches, vertex
@@ -39,7 +39,10 @@ import torch
 
 from ..core import contact_features
 from ..core.errors import R2ETError
-from ..core.model import R2ET, Discriminator, Normalization, blend
+from ..paths import REPO_ROOT
+from ..r2et.torch_model import R2ET, blend
+from ..r2et.torch_networks import Normalization
+from .discriminator import Discriminator
 from . import losses as L
 from .config import LIMBS, TIME_BUDGET_MINUTES, TrainConfig, estimate_seconds
 from .data import BatchSampler, MotionData, TrainCharacter
@@ -83,12 +86,11 @@ def _seed(*parts: int) -> int:
 
 
 def _git_commit() -> str | None:
-    root = Path(__file__).resolve().parents[2]
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
         if out.returncode != 0:
             return None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
                                capture_output=True, text=True, timeout=10).stdout.strip()
         return out.stdout.strip() + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
@@ -545,7 +547,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ the end
     def _finish(self) -> Path:
-        from ..core.model_io import export_numpy, save_model
+        from ..r2et.model_io import export_numpy, save_model
 
         cfg = self.config
         meta = {
