@@ -325,8 +325,6 @@ def summary(skeleton_scale, copy_guard_scale=None, planted=None) -> str:
 MINIMAL_SCALES: tuple[float, ...] = (0.25, 0.5, 0.75)
 """The shares of an arm's shape residual tried, smallest first, by :func:`minimal_shape`."""
 MINIMAL_TOLERANCE_M = 0.005
-MINIMAL_ON_CONTACT = False
-"""Whether :func:`minimal_shape` also tries frames where the performer's hand touches its body."""
 
 
 def minimal_shape(geo, q_sem: np.ndarray, q_shape: np.ndarray, spread_frames: int = SPREAD_FRAMES,
@@ -353,7 +351,7 @@ def minimal_shape(geo, q_sem: np.ndarray, q_shape: np.ndarray, spread_frames: in
         return q_shape, share
     arms = [list(skeleton.LIMB_JOINTS[limb]) for limb in ARM_REGIONS]
     moved = np.stack([Q.angle_between(q_sem[:, j], q_shape[:, j]).max(axis=-1) > 1e-4 for j in arms], axis=-1)
-    if source_dist is not None and not MINIMAL_ON_CONTACT:
+    if source_dist is not None:
         moved &= ~(np.asarray(source_dist, dtype=np.float64) < TOUCH_M)
     frames = np.flatnonzero(moved.any(axis=-1))
     if not len(frames):
