@@ -44,6 +44,7 @@ TOOL_PATHS: tuple[str, ...] = (
     "training",                   # training the networks (needs torch)
     "dataset",                    # building the training/validation cache
     "bench",                      # the benchmark
+    "library",                    # retargeting a motion library on dask (needs the cluster extra)
     "assets",                     # the character builder and its cards (needs anny)
     "demo.py",                    # the repository's demo (bundled characters live in the repository)
     "blender/figures.py",         # figure renderers of the demo and the README

@@ -201,6 +201,36 @@ def _batch_summary(written: int, failed: list[str]) -> str:
     return line + (f", {len(failed)} failed: {', '.join(failed)}" if failed else "")
 
 
+def retarget_file(src: Path, out: Path, load_target, *, method: str, fps, copy_extras: bool, spec, r2et_method,
+                  source_mapping=None, target_mapping=None, source_armature: str | None = None,
+                  verbose: bool = False, notes: list | None = None, readout: bool = False):
+    """One motion file onto the target that ``load_target()`` puts in a fresh scene (and
+    returns), written to ``out``: the file checked (cheap: a bad source costs no target import),
+    imported, retargeted (:func:`.blender.pipeline.retarget_objects`), re-blended with ``spec``
+    for R²ET, exported over the action's frame range. Returns the report; raises on failure.
+    Used by ``retarget`` and by each task of ``library``."""
+    from .blender import file_io, pipeline, scene_reader
+
+    def quiet():
+        return file_io.quiet_output(not verbose)
+
+    file_io.check_input(src, notes)
+    with quiet():
+        target_arm = load_target()
+        objects = file_io.import_file(src, checked=True)
+    source_arm = file_io.pick_armature(objects, role="source", path=src, name=source_armature, notes=notes)
+    report = pipeline.retarget_objects(source_arm, target_arm, method=method, fps=fps, copy_extras=copy_extras,
+                                       source_mapping=source_mapping, target_mapping=target_mapping,
+                                       readout=readout)
+    if r2et_method is not None:  # the balance sliders' values, re-blended where asked
+        apply_balance(target_arm, spec, r2et_method)
+    start, end = scene_reader.action_range(target_arm)
+    with quiet():
+        file_io.export_file(out, target_arm, scene_reader.skinned_meshes(target_arm),
+                            (int(round(start)), int(round(end))))
+    return report
+
+
 def run_retarget(args: argparse.Namespace) -> int:
     from .core import input_checks
     from .core.errors import R2ETError
@@ -214,7 +244,7 @@ def run_retarget(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001  (one line, never a traceback)
         print(f"error: {_one_line(exc)}", file=err)
         return 2
-    from .blender import file_io, pipeline, scene_reader
+    from .blender import file_io, scene_reader
 
     quiet = (lambda: file_io.quiet_output(not args.verbose))
     failed: list[str] = []
@@ -243,21 +273,11 @@ def run_retarget(args: argparse.Namespace) -> int:
             continue
         notes = list(target_notes)
         try:
-            file_io.check_input(src, notes)  # cheap: a bad source costs no target import
-            with quiet():
-                target_arm = _load_target(file_io, target, args.target_armature)
-                objects = file_io.import_file(src, checked=True)
-            source_arm = file_io.pick_armature(objects, role="source", path=src, name=args.source_armature,
-                                               notes=notes)
-            report = pipeline.retarget_objects(source_arm, target_arm, method=args.method, fps=fps,
-                                               copy_extras=not args.no_extras, source_mapping=src_map,
-                                               target_mapping=tgt_map)
-            if r2et_method is not None:  # the balance sliders' values, re-blended where asked
-                apply_balance(target_arm, spec, r2et_method)
-            start, end = scene_reader.action_range(target_arm)
-            with quiet():
-                file_io.export_file(out, target_arm, scene_reader.skinned_meshes(target_arm),
-                                    (int(round(start)), int(round(end))))
+            report = retarget_file(src, out, lambda: _load_target(file_io, target, args.target_armature),
+                                   method=args.method, fps=fps, copy_extras=not args.no_extras,
+                                   source_mapping=src_map, target_mapping=tgt_map, spec=spec,
+                                   r2et_method=r2et_method, source_armature=args.source_armature,
+                                   verbose=args.verbose, notes=notes)
             if not args.quiet:
                 extra = f"; balance: {spec.label}" if spec is not None else ""
                 extra += "".join(f"; {n}" for n in notes)
@@ -309,6 +329,7 @@ SUBPROGRAMS = {
     "dataset": ("dataset.build", "build the training/validation cache from ../shared"),
     "bench": ("bench.cli", "benchmark methods on motions × characters (Table 1 measures)"),
     "train": ("training.cli", "train the R²ET networks (stage 1, stage 2 or both) on the dataset cache"),
+    "library": ("library.cli", "retarget a motion library (clips × characters) on a dask cluster"),
 }
 """Subcommands that own their whole argument list (``r2et demo --help`` shows theirs)."""
 

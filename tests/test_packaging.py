@@ -112,7 +112,8 @@ def test_zip_is_the_add_on(built_extension_zip):
               if p.is_file() and not p.name.startswith(".")}
     assert files == code | models | {"blender_manifest.toml"}, sorted(files ^ (code | models | {"blender_manifest.toml"}))
     for tool in ("training/trainer.py", "dataset/build.py", "bench/runner.py", "assets/build_characters.py",
-                 "demo.py", "blender/figures.py", "blender/contact_sheet.py", "build_extension.py"):
+                 "demo.py", "blender/figures.py", "blender/contact_sheet.py", "build_extension.py",
+                 "library/cli.py"):
         assert (PACKAGE_DIR / tool).is_file(), f"{tool} moved: update build_extension.TOOL_PATHS"
         assert tool not in files
     assert built_extension_zip.stat().st_size <= ZIP_BUDGET_BYTES, built_extension_zip.stat().st_size
@@ -125,7 +126,7 @@ def test_add_on_modules_never_import_the_tools():
     (the one exception, ``optim``, is registered only where the training package exists)."""
     import re
 
-    pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|bench|assets|demo|figures|contact_sheet)\b",
+    pattern = re.compile(r"^\s*(from|import)\s+[.\w]*\b(training|dataset|bench|library|assets|demo|figures|contact_sheet)\b",
                          re.MULTILINE)
     offenders = []
     for rel in _source_files("**/*.py"):

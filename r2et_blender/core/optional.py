@@ -1,10 +1,11 @@
 """Optional modules: a missing one is one clear line naming the pip extra that installs it.
 
 The add-on runs on what Blender ships (numpy, mathutils, bmesh, bpy); scipy, trimesh, libigl,
-tqdm and torch are accelerators or tools' dependencies (training, the benchmark, dataset
-building). Code that needs one imports it through :func:`require`, so that a stock Blender (or any
-environment without the extra) gets :class:`MissingExtra` — an ``ImportError`` and an
-:class:`~.errors.R2ETError`, whose message is shown as it is — instead of a traceback.
+tqdm, torch and dask are accelerators or tools' dependencies (training, the benchmark, dataset
+building, the library command). Code that needs one imports it through :func:`require`, so that
+a stock Blender (or any environment without the extra) gets :class:`MissingExtra` — an
+``ImportError`` and an :class:`~.errors.R2ETError`, whose message is shown as it is — instead of
+a traceback.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from .errors import R2ETError
 __all__ = ["EXTRAS", "MissingExtra", "install_hint", "missing_extra", "require"]
 
 EXTRAS = {"torch": "torch", "scipy": "test", "trimesh": "test", "igl": "test", "matplotlib": "plot",
-          "anny": "assets", "pytest": "test", "hypothesis": "test"}
+          "anny": "assets", "pytest": "test", "hypothesis": "test", "dask": "cluster", "distributed": "cluster"}
 """The pip extra of pyproject.toml that installs each optional module (tqdm is a plain dependency)."""
 
 

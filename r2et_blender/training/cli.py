@@ -6,6 +6,9 @@
 The motions come from the dataset cache (``CACHE/dataset/train.npz``, built by
 ``python -m r2et_blender dataset``), the characters from the bundled cast whose cards say
 ``"split": "train"`` (their tensors and distance fields are cached under ``CACHE``).
+
+On several workers: ``torchrun --nproc-per-node N -m r2et_blender train ...`` (the same global
+batch, split over the workers; :mod:`.distributed`).
 """
 from __future__ import annotations
 
@@ -56,6 +59,7 @@ def _run(args) -> int:
     from ..dataset import bandai
     from .config import TrainConfig, train_preset
     from .data import load_characters, load_motion_data
+    from .distributed import from_environment
     from .trainer import Trainer
 
     cfg = TrainConfig.load(args.config) if args.config else train_preset(args.preset)
@@ -67,15 +71,23 @@ def _run(args) -> int:
     cache = args.cache or bandai.default_cache()
     t0 = time.perf_counter()
     motions = load_motion_data(cache, "train", cfg.window)
-    chars = load_characters(args.characters, cache, "train", progress=not args.quiet)
-    print(f"data: {len(motions.clip_lengths)} clips, {motions.num_frames} frames, {motions.num_windows} windows; "
-          f"{len(chars)} training characters ({', '.join(c.name for c in chars)}) "
-          f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+    workers = from_environment()
+    if not workers.is_main:
+        workers.barrier()  # rank 0 fills the characters' cache first, the others read it
+    chars = load_characters(args.characters, cache, "train", progress=not args.quiet and workers.is_main)
+    if workers.is_main:
+        workers.barrier()
+        print(f"data: {len(motions.clip_lengths)} clips, {motions.num_frames} frames, {motions.num_windows} windows; "
+              f"{len(chars)} training characters ({', '.join(c.name for c in chars)}) "
+              f"[{time.perf_counter() - t0:.0f} s]", flush=True)
     stages = {"1": (1,), "2": (2,), "both": (1, 2)}[args.stage]
     info = {"cache": str(cache), "characters_dir": str(args.characters)}
-    trainer = Trainer(cfg, args.out, motions, chars, progress=not args.quiet, data_info=info)
-    final = trainer.run(stages, resume=args.resume, init=args.init)
-    if final is None:
+    trainer = Trainer(cfg, args.out, motions, chars, progress=not args.quiet, data_info=info, workers=workers)
+    try:
+        final = trainer.run(stages, resume=args.resume, init=args.init)
+    finally:
+        workers.close()
+    if final is None and workers.is_main:
         print("nothing to do: the requested stages are finished")
     return 0
 

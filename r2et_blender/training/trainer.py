@@ -43,6 +43,7 @@ from ..core.model import R2ET, Discriminator, Normalization, blend
 from . import losses as L
 from .config import LIMBS, TIME_BUDGET_MINUTES, TrainConfig, estimate_seconds
 from .data import BatchSampler, MotionData, TrainCharacter
+from .distributed import OneProcess
 
 __all__ = ["Trainer", "compute_normalization", "CHECKPOINT_FORMAT", "LOG_COLUMNS", "DATA_LICENCE"]
 
@@ -106,17 +107,23 @@ class Trainer:
 
     ``characters``: :class:`TrainCharacter` s or ``CharacterTensors`` (converted). ``data_info``:
     JSON-able description of the data for the model card (clip counts, cache path, ...).
+    ``workers``: this process's place among torchrun's (:mod:`.distributed`; default one
+    process); only rank 0 logs and writes files.
     """
 
     def __init__(self, config: TrainConfig, out_dir, motions: MotionData, characters, *,
-                 progress: bool = True, log: Callable[[str], None] | None = None, data_info: dict | None = None):
+                 progress: bool = True, log: Callable[[str], None] | None = None, data_info: dict | None = None,
+                 workers: OneProcess | None = None):
         config.validate()
         self.config = config
         self.out = Path(out_dir)
         self.motions = motions
         self.characters = [c if isinstance(c, TrainCharacter) else TrainCharacter(c) for c in characters]
-        self.progress = progress
-        self.log = log or (lambda s: print(s, flush=True))
+        self.workers = workers or OneProcess()
+        for st in (1, 2):
+            self.workers.check_batch(config.stage(st).batch_size)
+        self.progress = progress and self.workers.is_main
+        self.log = (log or (lambda s: print(s, flush=True))) if self.workers.is_main else (lambda s: None)
         self.data_info = dict(data_info or {})
         if motions.window != config.window:
             raise R2ETError(f"motion windows have {motions.window} frames, the config {config.window}")
@@ -124,6 +131,8 @@ class Trainer:
         torch.manual_seed(config.seed)
         mc = config.model_config()
         self.model = R2ET(mc)
+        self.net = self.model
+        """What the steps call: the model, or its DistributedDataParallel wrapper while a stage trains."""
         self.disc = Discriminator(mc)
         self.global_step = 0
         self.elapsed = 0.0
@@ -162,6 +171,8 @@ class Trainer:
         }
 
     def _write_checkpoint(self, state: dict, path: Path | None = None) -> None:
+        if not self.workers.is_main:
+            return
         path = path or self.checkpoint_path
         _atomic_save(state, path)
         info = {k: state[k] for k in ("stage", "epoch", "global_step", "stages_done", "elapsed", "stage_seconds")}
@@ -223,6 +234,8 @@ class Trainer:
         self._rewrite_log()
 
     def _rewrite_log(self) -> None:
+        if not self.workers.is_main:
+            return
         path = self._log_path()
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "w", newline="") as fh:
@@ -233,6 +246,8 @@ class Trainer:
         os.replace(tmp, path)
 
     def _append_log(self, rows: list[dict]) -> None:
+        if not self.workers.is_main:
+            return
         path = self._log_path()
         new = not path.is_file()
         with open(path, "a", newline="") as fh:
@@ -244,7 +259,7 @@ class Trainer:
 
     def plot(self) -> Path | None:
         """Plot the loss curves to ``curves.png`` (matplotlib Agg)."""
-        if not self.rows:
+        if not self.rows or not self.workers.is_main:
             return None
         from .plots import plot_curves
 
@@ -277,8 +292,9 @@ class Trainer:
             raise R2ETError(f"{self.checkpoint_path} exists: pass --resume to continue it, or choose another --out")
         elif resume:
             self.log(f"--resume: no checkpoint in {self.out}; starting afresh")
+        self.workers.barrier()  # every rank has seen the run folder as it was
         if state is None:
-            if self._log_path().exists():
+            if self._log_path().exists() and self.workers.is_main:
                 self._log_path().unlink()
             if 1 not in stages:
                 src = Path(init) if init else self.out / "stage1.pt"
@@ -290,7 +306,8 @@ class Trainer:
                 self.global_step = int(s1["global_step"])
                 self.elapsed = float(s1["elapsed"])
                 self.stage_seconds = dict(s1.get("stage_seconds", {}))
-        cfg.save(self.out / "config.json")
+        if self.workers.is_main:
+            cfg.save(self.out / "config.json")
         self._print_estimate(stages)
         ran = False
         for stage in stages:
@@ -356,6 +373,7 @@ class Trainer:
             self.model.set_normalization(compute_normalization(self.motions, self.characters))
             self.normalized = True
         opt, sched, opt_d, sched_d = self._setup_stage(stage)
+        self.net = self.workers.wrap(self.model)  # after _setup_stage: DDP syncs what requires grad
         start_epoch = 0
         if state is not None:
             opt.load_state_dict(state["opt"])
@@ -372,7 +390,7 @@ class Trainer:
         for epoch in range(start_epoch, s.epochs):
             self._train_modes(stage)
             rng = np.random.default_rng([cfg.seed, stage, epoch])
-            torch.manual_seed(_seed(cfg.seed, stage, epoch))
+            torch.manual_seed(_seed(cfg.seed, stage, epoch, *self.workers.seed_parts))
             order = self.sampler.epoch_order(rng, steps * s.batch_size)
             rows = []
             bar = None
@@ -387,10 +405,12 @@ class Trainer:
                                            skeleton_jitter=self.config.skeleton_jitter if stage == 1 else 0.0,
                                            posture_jitter_deg=self.config.posture_jitter_deg,
                                            skeleton_mix=self.config.skeleton_mix and stage == 1)
+                batch = self.workers.shard(batch)  # this worker's share of the global batch
                 if stage == 1:
                     terms = self.step_stage1(batch, opt, opt_d)
                 else:
                     terms = self.step_stage2(batch, opt)
+                terms = self.workers.mean(terms)
                 dt = time.perf_counter() - t0
                 self.elapsed += dt
                 self.stage_seconds[key] = self.stage_seconds.get(key, 0.0) + dt
@@ -462,8 +482,8 @@ class Trainer:
 
             def fn(q_sem):
                 return batch_features(q_sem, batch.char_B, batch.q_A, batch.char_A, self.contact_geometries, known)
-        return self.model(batch.q_A, batch.gamma_A, batch.gamma_B, batch.phi_A, batch.phi_B, strength=1.0,
-                          contact=fn)
+        return self.net(batch.q_A, batch.gamma_A, batch.gamma_B, batch.phi_A, batch.phi_B, strength=1.0,
+                        contact=fn)
 
     def stage1_losses(self, batch, out=None) -> dict[str, torch.Tensor]:
         """Stage-1 loss terms (generator side) of a batch."""
@@ -495,12 +515,14 @@ class Trainer:
         torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
         opt.step()
         d_loss, real_s, fake_s = L.discriminator_loss(self.disc, terms["_real"], terms["_fake"])
-        stepped = bool(fake_s.max() > cfg.disc_threshold)
+        stepped = self.workers.any(bool(fake_s.max() > cfg.disc_threshold))
         opt_d.zero_grad(set_to_none=True)
         if stepped:
             d_loss.backward()
+            self.workers.average(self.disc.parameters())
             torch.nn.utils.clip_grad_norm_(self.disc.parameters(), cfg.grad_clip)
             opt_d.step()
+        self.workers.average(buffers=self.disc.buffers())  # its batch-norm statistics
         result = {k: float(v.detach()) for k, v in terms.items() if not k.startswith("_")}
         result.update(d_loss=float(d_loss.detach()), d_real=float(real_s.mean()), d_fake=float(fake_s.mean()),
                       d_stepped=float(stepped))
@@ -572,7 +594,10 @@ class Trainer:
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         }
         self.model.eval()
-        path = save_model(self.out / "final.pt", self.model, meta=meta)
-        export_numpy(self.out / "final.npz", self.model)
+        path = self.out / "final.pt"
+        if self.workers.is_main:
+            save_model(path, self.model, meta=meta)
+            export_numpy(self.out / "final.npz", self.model)
+        self.workers.barrier()
         self.log(f"wrote {path} and {self.out / 'final.npz'} ({self.elapsed / 60:.1f} min of training)")
         return path

@@ -1,0 +1,125 @@
+"""``r2et library``: a motion library (clips × characters) retargeted on a dask LocalCluster of
+worker processes. Short clips (a real clip cut to a few frames, sampled at 10 fps) keep it cheap.
+"""
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from test_file_formats import CLIP, FPS, error_lines, run_cli, save_character, stderr_lines
+
+pytest.importorskip("distributed")
+
+
+def _cut(text: str, start: int, count: int) -> str:
+    """The BVH ``text`` cut to ``count`` frames from ``start`` (the header says how many)."""
+    head, motion = text.split("MOTION", 1)
+    lines = motion.strip().splitlines()
+    frames = [ln for ln in lines[2:] if ln.strip()][start:start + count]
+    return head + f"MOTION\nFrames: {count}\n" + lines[1] + "\n" + "\n".join(frames) + "\n"
+
+
+@pytest.fixture(scope="module")
+def library(bandai_clip, tmp_path_factory):
+    d = tmp_path_factory.mktemp("library")
+    text = bandai_clip(CLIP).read_text()
+    clips = d / "clips"
+    clips.mkdir()
+    for i, name in enumerate(("wave", "bye", "turn")):
+        (clips / f"{name}.bvh").write_text(_cut(text, 40 * i, 12))
+    chars = [save_character(d / "hero.glb", convention="mixamo", rest="T"),
+             save_character(d / "tall.glb", convention="ue", rest="A", height=1.9)]
+    return d, text, clips, chars
+
+
+def _rows(out: Path) -> dict[tuple[str, str], dict]:
+    with open(out / "results.csv", newline="") as fh:
+        return {(r["clip"], r["character"]): r for r in csv.DictReader(fh)}
+
+
+def _library(capsys, *args):
+    code = run_cli("library", *args, "--method", "copy", "--fps", FPS, "--format", "bvh")
+    return code, capsys.readouterr().err
+
+
+def test_library_on_a_local_cluster(library, tmp_path, capsys):
+    d, text, clips, chars = library
+    bad = tmp_path / "in" / "broken.bvh"
+    bad.parent.mkdir()
+    bad.write_text("this is not a motion file\n")
+    out = tmp_path / "out"
+    # 1. Three clips and an injected bad one × two characters on two worker processes.
+    code, err = _library(capsys, "--motions", clips, bad, "--characters", *chars, "--out", out, "--workers", "2")
+    assert code == 1, err
+    rows = _rows(out)
+    assert len(rows) == 8
+    failed = {k for k, r in rows.items() if r["status"] == "failed"}
+    assert failed == {("broken.bvh", "hero.glb"), ("broken.bvh", "tall.glb")}
+    assert all("not a BVH file" in rows[k]["error"] for k in failed)
+    errors = error_lines(err)
+    assert len(errors) == 2 and all(e.startswith("error: broken.bvh × ") for e in errors), err
+    assert "Traceback" not in err
+    good = {k: r for k, r in rows.items() if k not in failed}
+    assert all(r["status"] == "done" and r["method"] == "copy" and int(r["frames"]) > 0 for r in good.values())
+    assert all(float(r["penetration_copy"]) >= 0 for r in good.values())  # the readout is in the table
+    outputs = sorted(p.name for p in out.glob("*.bvh"))
+    assert len(outputs) == 6 and len(list(out.glob("*.bvh.json"))) == 6
+    assert "| wave.bvh | hero.glb | done | copy |" in (out / "results.md").read_text()
+    assert "6 of 8 done, 2 failed: broken.bvh × hero.glb, broken.bvh × tall.glb" in stderr_lines(err)[-1]
+
+    # An output equals what `retarget` writes for the same files in one process.
+    single = tmp_path / "single.bvh"
+    assert run_cli("retarget", "-s", clips / "bye.bvh", "-t", chars[0], "-o", single, "-m", "copy",
+                   "--fps", FPS, "-q") == 0
+    capsys.readouterr()
+    assert (out / good[("bye.bvh", "hero.glb")]["output"]).read_text() == single.read_text()
+
+    # 2. A rerun skips every completed task (no cluster is started for them).
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("*.bvh")}
+    code, err = _library(capsys, "--motions", clips, "--characters", *chars, "--out", out)
+    assert code == 0, err
+    assert {r["status"] for r in _rows(out).values()} == {"skipped"}
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.bvh")} == stamps
+
+    # 3. A changed clip is redone (onto both characters), its old outputs replaced; the rest skipped.
+    (clips / "bye.bvh").write_text(_cut(text, 200, 12))
+    code, err = _library(capsys, "--motions", clips, "--characters", *chars, "--out", out, "--workers", "1")
+    assert code == 0, err
+    rows = _rows(out)
+    assert {k for k, r in rows.items() if r["status"] == "done"} == {("bye.bvh", "hero.glb"), ("bye.bvh", "tall.glb")}
+    assert sum(r["status"] == "skipped" for r in rows.values()) == 4
+    now = sorted(p.name for p in out.glob("*.bvh"))
+    assert len(now) == 6 and len(list(out.glob("*.bvh.json"))) == 6
+    assert {n for n in outputs if n.startswith("bye__")}.isdisjoint(now)
+    assert {n for n in outputs if not n.startswith("bye__")} <= set(now)
+
+
+def test_bad_options_are_one_line(library, tmp_path, capsys):
+    d, _, clips, chars = library
+    code, err = _library(capsys, "--motions", tmp_path / "nowhere", "--characters", *chars, "--out", tmp_path)
+    assert code == 2
+    lines = stderr_lines(err)
+    assert len(lines) == 1 and lines[0].startswith("error: --motions") and "nowhere" in lines[0], err
+    code = run_cli("library", "--motions", clips, "--characters", *chars, "--out", tmp_path, "-m", "copy",
+                   "--balance", "shape")
+    assert code == 2 and "need R²ET" in capsys.readouterr().err
+
+
+def test_missing_dask_names_the_extra(library, tmp_path, capsys, monkeypatch):
+    _, _, clips, chars = library
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
+    code = run_cli("library", "--motions", clips, "--characters", *chars, "--out", tmp_path / "o")
+    lines = stderr_lines(capsys.readouterr().err)
+    assert code == 2 and len(lines) == 1, lines
+    assert "distributed" in lines[0] and 'pip install "r2et-blender[cluster]"' in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_add_on_path_never_imports_dask():
+    code = ("import sys, r2et_blender, r2et_blender.cli, r2et_blender.core.methods; "
+            "sys.exit(any(m.split('.')[0] in ('dask', 'distributed') for m in sys.modules))")
+    assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
