@@ -86,8 +86,13 @@ def test_library_on_a_local_cluster(library, tmp_path, capsys):
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.bvh")} == stamps
 
     # 3. A changed clip is redone (onto both characters), its old outputs replaced; the rest skipped.
+    # This time on a running scheduler, as on a real cluster.
     (clips / "bye.bvh").write_text(_cut(text, 200, 12))
-    code, err = _library(capsys, "--motions", clips, "--characters", *chars, "--out", out, "--workers", "1")
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        code, err = _library(capsys, "--motions", clips, "--characters", *chars, "--out", out,
+                             "--scheduler", cluster.scheduler_address)
     assert code == 0, err
     rows = _rows(out)
     assert {k for k, r in rows.items() if r["status"] == "done"} == {("bye.bvh", "hero.glb"), ("bye.bvh", "tall.glb")}

@@ -54,16 +54,22 @@ def run_library(tasks: list, out_dir: Path, *, scheduler: str | None, workers: i
             progress.write(f"error: {task.pair}: {error}")
         progress.update(task.pair)
 
+    lost = None
     try:
         if pending:
             with cluster.client(scheduler, min(workers, len(pending))) as c:
                 cluster.run(c, run_task, pending, finished)
+    except (OSError, TimeoutError) as exc:  # no scheduler there, or the cluster went away
+        text = str(exc).strip().splitlines()
+        lost = f"error: dask: {text[0] if text else type(exc).__name__}"
     finally:
         progress.close()
         table = [rows[t.output.name] for t in tasks if t.output.name in rows]
         if table:
-            csv_path, _ = report.write_tables(out_dir, table)
-    failed = any(r["status"] == "failed" for r in table)
+            report.write_tables(out_dir, table)
+    if lost:
+        print(f"{lost} ({len(table)} of {len(tasks)} tasks reported in {out_dir / 'results.csv'})", file=stream)
+        return 1
     if not quiet:
-        print(f"{_summary(table)}; results: {csv_path} and results.md", file=stream)
-    return 1 if failed else 0
+        print(f"{_summary(table)}; results: {out_dir / 'results.csv'} and results.md", file=stream)
+    return 1 if any(r["status"] == "failed" for r in table) else 0

@@ -11,6 +11,7 @@ so a library output equals what ``retarget`` writes for the same files and setti
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import threading
 import time
@@ -37,6 +38,16 @@ def _local_dir() -> Path:
         return Path(get_worker().local_directory)
     except (ImportError, ValueError):
         return Path(tempfile.gettempdir())
+
+
+def _unshadow_bpy() -> None:
+    """Drop Blender's script folders from ``sys.path`` before this process imports bpy: a worker
+    spawned by a process that had imported bpy (a test) inherits them, and their ``bpy/`` (the
+    Python half of the module, which needs Blender's ``_bpy``) would shadow the real module.
+    Importing bpy puts them back."""
+    if "bpy" in sys.modules:
+        return
+    sys.path[:] = [p for p in sys.path if not ("bpy" in Path(p).parts and "scripts" in Path(p).parts)]
 
 
 def _configure(settings) -> None:
@@ -110,6 +121,7 @@ def _run(task: Task) -> dict:
     from ..core.methods import R2ET_VARIANTS, get_method
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _unshadow_bpy()
     t0 = time.perf_counter()
     s = task.settings
     _configure(s)

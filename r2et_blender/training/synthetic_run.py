@@ -52,6 +52,7 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=1, help="epochs per stage (default 1)")
     ap.add_argument("--batch", type=int, default=8, help="global batch size (default 8)")
     ap.add_argument("--stage", choices=("1", "2", "both"), default="1")
+    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
     import torch
@@ -63,7 +64,7 @@ def main(argv=None) -> int:
     workers = from_environment()
     motions, chars = synthetic_data()
     stages = {"1": (1,), "2": (2,), "both": (1, 2)}[args.stage]
-    trainer = Trainer(tiny_config(args.steps, args.batch, args.epochs), args.out, motions, chars, progress=False,
+    trainer = Trainer(tiny_config(args.steps, args.batch, args.epochs, args.seed), args.out, motions, chars, progress=False,
                       workers=workers)
     trainer.plot = lambda: None  # no curves.png: drawing it costs seconds per epoch, more than the steps
     try:
