@@ -42,7 +42,8 @@ class OneProcess:
         pass
 
     def wrap(self, module):
-        return module
+        """The module's DistributedDataParallel wrapper; None: one process needs none."""
+        return None
 
     def shard(self, batch):
         return batch

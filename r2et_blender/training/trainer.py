@@ -131,8 +131,7 @@ class Trainer:
         torch.manual_seed(config.seed)
         mc = config.model_config()
         self.model = R2ET(mc)
-        self.net = self.model
-        """What the steps call: the model, or its DistributedDataParallel wrapper while a stage trains."""
+        self._ddp = None  # the model's DistributedDataParallel wrapper while a stage trains on workers
         self.disc = Discriminator(mc)
         self.global_step = 0
         self.elapsed = 0.0
@@ -148,6 +147,12 @@ class Trainer:
                 TorchContactGeometry(contact_features.geometry(c.offsets.double().numpy(), c.vertices.double().numpy(),
                                                                c.weights.double().numpy()))
                 for c in self.characters]
+
+    @property
+    def net(self):
+        """What the steps call: the model, or its DistributedDataParallel wrapper while a stage
+        trains on several workers."""
+        return self.model if self._ddp is None else self._ddp
 
     # ------------------------------------------------------------------ files
     @property
@@ -373,7 +378,7 @@ class Trainer:
             self.model.set_normalization(compute_normalization(self.motions, self.characters))
             self.normalized = True
         opt, sched, opt_d, sched_d = self._setup_stage(stage)
-        self.net = self.workers.wrap(self.model)  # after _setup_stage: DDP syncs what requires grad
+        self._ddp = self.workers.wrap(self.model)  # after _setup_stage: DDP syncs what requires grad
         start_epoch = 0
         if state is not None:
             opt.load_state_dict(state["opt"])
