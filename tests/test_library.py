@@ -4,6 +4,7 @@ worker processes. Short clips (a real clip cut to a few frames, sampled at 10 fp
 from __future__ import annotations
 
 import csv
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -47,11 +48,13 @@ def _library(capsys, *args):
 
 
 def test_library_on_a_local_cluster(library, tmp_path, capsys):
-    d, text, clips, chars = library
+    d, text, shared_clips, chars = library
+    clips = tmp_path / "clips"
+    shutil.copytree(shared_clips, clips)
     bad = tmp_path / "in" / "broken.bvh"
     bad.parent.mkdir()
     bad.write_text("this is not a motion file\n")
-    out = tmp_path / "out"
+    out = clips / "out"  # inside a folder it reads: outputs are never taken for clips
     # 1. Three clips and an injected bad one × two characters on two worker processes.
     code, err = _library(capsys, "--motions", clips, bad, "--characters", *chars, "--out", out, "--workers", "2")
     assert code == 1, err
@@ -84,6 +87,13 @@ def test_library_on_a_local_cluster(library, tmp_path, capsys):
     assert code == 0, err
     assert {r["status"] for r in _rows(out).values()} == {"skipped"}
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.bvh")} == stamps
+    # ... and so does a manifest naming the same pairs (paths relative to it).
+    manifest = tmp_path / "pairs.csv"
+    manifest.write_text("clip,character\n" + "".join(f"clips/{c}.bvh,{h}\n" for c in ("wave", "turn")
+                                                      for h in chars))
+    code, err = _library(capsys, "--manifest", manifest, "--out", out)
+    assert code == 0, err
+    assert [r["status"] for r in _rows(out).values()] == ["skipped"] * 4
 
     # 3. A changed clip is redone (onto both characters), its old outputs replaced; the rest skipped.
     # This time on a running scheduler, as on a real cluster.

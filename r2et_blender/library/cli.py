@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         from .inputs import make_tasks, pairs_from
 
         settings = settings_from(args)
-        pairs = pairs_from(args.motions, args.characters, args.manifest)
+        pairs = pairs_from(args.motions, args.characters, args.manifest, args.out)
         args.out.mkdir(parents=True, exist_ok=True)
         tasks = make_tasks(pairs, settings, args.out)
     except (ValueError, R2ETError, OSError) as exc:

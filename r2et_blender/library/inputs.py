@@ -76,8 +76,9 @@ def read_manifest(path: Path) -> list[tuple[Path, Path]]:
     return out
 
 
-def pairs_from(motions, characters, manifest) -> list[tuple[Path, Path]]:
-    """The (clip, character) pairs: the manifest's, else the cross product in the given order."""
+def pairs_from(motions, characters, manifest, out_dir: Path) -> list[tuple[Path, Path]]:
+    """The (clip, character) pairs: the manifest's, else the cross product in the given order.
+    Files inside ``out_dir`` are never inputs (a library's outputs in a folder it reads)."""
     if manifest is not None:
         if motions or characters:
             raise ValueError("--manifest names the pairs: give it without --motions/--characters")
@@ -85,8 +86,13 @@ def pairs_from(motions, characters, manifest) -> list[tuple[Path, Path]]:
     else:
         if not motions or not characters:
             raise ValueError("give --motions and --characters, or --manifest")
-        clips = expand(motions, MOTION_SUFFIXES, "--motions")
-        chars = expand(characters, CHARACTER_SUFFIXES, "--characters")
+        out = Path(out_dir).resolve()
+
+        def outside(files):
+            return [f for f in files if out not in f.parents]
+
+        clips = outside(expand(motions, MOTION_SUFFIXES, "--motions"))
+        chars = outside(expand(characters, CHARACTER_SUFFIXES, "--characters"))
         pairs = [(c, h) for h in chars for c in clips]  # character-major: a worker's cache stays warm
     names: dict[tuple[str, str], tuple[Path, Path]] = {}
     unique, seen = [], set()

@@ -12,6 +12,7 @@ part of the key: a library moved to another folder or machine is still done.
 """
 from __future__ import annotations
 
+import glob
 import hashlib
 import json
 import os
@@ -133,7 +134,7 @@ def stale_outputs(task: Task) -> list[Path]:
     inputs or settings), found through their records."""
     out = []
     prefix = f"{Path(task.clip).stem}__{Path(task.character).stem}."
-    for rec_path in Path(task.out_dir).glob(f"{prefix}*.json"):
+    for rec_path in Path(task.out_dir).glob(f"{glob.escape(prefix)}*.json"):
         rec = read_record(rec_path)
         if rec is None or rec.get("key") == task.key:
             continue
