@@ -18,6 +18,10 @@ from ..core import mapping as mapping_mod
 from ..core import rig as rig_mod
 from ..core.errors import MappingError, MotionError, RigError
 from ..core.types import CANONICAL_FROM_BLENDER, Character, Motion, Rig
+from . import action_sampler
+from .action_sampler import READ_CHUNK, frame_set_poses  # noqa: F401  (the reader's public names)
+from .action_sampler import pose_index as _pose_index
+from .action_sampler import set_frame as _set_frame
 
 MAX_FRAMES = bvh_check.MAX_FRAMES
 """Longest motion read in one go (frames)."""
@@ -59,11 +63,6 @@ def _pose_matrices(obj, order: list[int]) -> np.ndarray:
     buf = np.empty(n * 16, dtype=np.float32)
     obj.pose.bones.foreach_get("matrix", buf)
     return buf.reshape(n, 4, 4).transpose(0, 2, 1)[order].astype(np.float64)
-
-
-def _pose_index(obj, bones: list) -> list[int]:
-    names = {pb.name: i for i, pb in enumerate(obj.pose.bones)}
-    return [names[b.name] for b in bones]
 
 
 def action_has_keys(action) -> bool:
@@ -184,11 +183,6 @@ def _rest_data(obj, bones, mapping, overrides, role):
     return mapping, parents, rest, tails
 
 
-def _set_frame(scene, frame: float) -> None:
-    whole = math.floor(frame)
-    scene.frame_set(int(whole), subframe=float(frame - whole))
-
-
 def sample_frames(start: float, end: float, scene_fps: float, fps: float | None) -> np.ndarray:
     """Scene frames at which a motion from ``start`` to ``end`` is sampled at ``fps``
     (default: the scene's rate). Sampling is by time, so fractional keys (glTF) are honoured."""
@@ -204,42 +198,15 @@ def sample_frames(start: float, end: float, scene_fps: float, fps: float | None)
     return start + step * np.arange(count)
 
 
-READ_CHUNK = 200
-"""Frames sampled between two yields of :func:`iter_read_motion` (progress / cancel points)."""
-_SIMULATIONS = {"CLOTH", "SOFT_BODY", "PARTICLE_SYSTEM", "DYNAMIC_PAINT", "FLUID", "COLLISION"}
-
-
-def _skin_to_mute(obj) -> list:
-    """Armature modifiers (shown in the viewport) of the scene's meshes, switched off while
-    ``obj``'s poses are sampled: bone matrices do not depend on them, and deforming skinned
-    meshes (the source's own, a target that already has an action) is most of a frame change's
-    cost. Meshes that ``obj`` depends on (a constraint target, a parent), linked or overridden
-    meshes and meshes with a simulation (whose cache must not be touched) are left alone."""
-    needed = {getattr(c, "target", None) for pb in obj.pose.bones for c in pb.constraints}
-    needed |= {getattr(c, "target", None) for c in obj.constraints}
-    parent = obj.parent
-    while parent is not None:
-        needed.add(parent)
-        parent = parent.parent
-    return [m for ob in bpy.context.scene.objects
-            if ob.type == "MESH" and ob not in needed and ob.library is None and ob.override_library is None
-            and not any(md.type in _SIMULATIONS for md in ob.modifiers)
-            for m in ob.modifiers if m.type == "ARMATURE" and m.show_viewport]
-
-
-def _show(modifiers, on: bool) -> None:
-    for m in modifiers:
-        m.show_viewport = on
-
-
 def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
                 frame_range: tuple[float, float] | None = None, extras: bool = True,
-                mapping: mapping_mod.BoneMapping | None = None) -> tuple[Motion, Rig]:
+                mapping: mapping_mod.BoneMapping | None = None, bulk: bool = True) -> tuple[Motion, Rig]:
     """Read a source armature's action as a canonical :class:`Motion` (and its :class:`Rig`).
 
-    The action itself is only evaluated, never modified.
+    The action itself is only evaluated, never modified (``bulk``: see :func:`iter_read_motion`).
     """
-    steps = iter_read_motion(obj, rig, fps=fps, frame_range=frame_range, extras=extras, mapping=mapping)
+    steps = iter_read_motion(obj, rig, fps=fps, frame_range=frame_range, extras=extras, mapping=mapping,
+                             bulk=bulk)
     while True:
         try:
             next(steps)
@@ -249,41 +216,23 @@ def read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
 
 def iter_read_motion(obj, rig: Rig | None = None, *, fps: float | None = None,
                      frame_range: tuple[float, float] | None = None, extras: bool = True,
-                     mapping: mapping_mod.BoneMapping | None = None):
+                     mapping: mapping_mod.BoneMapping | None = None, bulk: bool = True):
     """:func:`read_motion` as a generator: yields ``(frames read, frames)`` every
     :data:`READ_CHUNK` frames and returns ``(Motion, Rig)``. Closing it early leaves the scene as
-    it was (current frame restored)."""
+    it was (current frame restored).
+
+    ``bulk``: where the pose comes from the action's F-curves alone, evaluate them in bulk
+    without changing the frame (:mod:`.action_sampler`); otherwise, or when ``bulk`` is False,
+    sample frame by frame (:func:`frame_set_poses`)."""
     _check_armature(obj, "source")
     start, end = frame_range or action_range(obj)
     scene = bpy.context.scene
     scene_fps = scene.render.fps / scene.render.fps_base
     frames = sample_frames(start, end, scene_fps, fps)
-    bones = ordered_bones(obj)
-    order = _pose_index(obj, bones)
     t = len(frames)
-    # Raw float32 buffers, filled by foreach_get per frame and converted once at the end
-    # (pose_bone.matrix and matrix_world come column-major).
-    raw = np.empty((t, len(obj.pose.bones) * 16), dtype=np.float32)
-    raw_world = np.empty((t, 16), dtype=np.float32)
-    pose_bones = obj.pose.bones
-    current = (scene.frame_current, scene.frame_subframe)
-    muted = _skin_to_mute(obj)
-    try:
-        for k, f in enumerate(frames):
-            if k % READ_CHUNK == 0:
-                _show(muted, False)
-            _set_frame(scene, float(f))
-            pose_bones.foreach_get("matrix", raw[k])
-            obj.path_resolve("matrix_world", False).foreach_get(raw_world[k])
-            if (k + 1) % READ_CHUNK == 0 and k + 1 < t:
-                _show(muted, True)  # between chunks the scene looks as it was
-                scene.frame_set(current[0], subframe=current[1])
-                yield k + 1, t
-    finally:
-        _show(muted, True)
-        scene.frame_set(current[0], subframe=current[1])
-    mats = raw.reshape(t, -1, 4, 4).transpose(0, 1, 3, 2)[:, order].astype(np.float64)
-    worlds = CANONICAL_FROM_BLENDER @ raw_world.reshape(t, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    bones = ordered_bones(obj)
+    fast = action_sampler.sample(obj, bones, frames) if bulk else None
+    mats, worlds = fast if fast is not None else (yield from frame_set_poses(obj, bones, frames))
     _check_finite(obj, bones, frames, mats, worlds)
     if rig is None:
         # A rest pose that is no standing humanoid (BVH straight-line rests): the frame of the
