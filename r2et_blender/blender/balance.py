@@ -22,8 +22,9 @@ and rewrite only the rotation keys of the bones the blend moves, without running
 - **Re-blend.** Moving a slider (update callback) or a button re-blends the cached
   intermediates (:mod:`..core.blend`) and rewrites, in the target's *current* action only (the
   one holding the cache), the rotation F-curves of the bones :func:`..core.blend.bones_moved_by`
-  names. The source action and the target's previous actions are never touched. Everything is
-  computed before the first key changes, so an error leaves the scene as it was.
+  names, and of those only the curves whose keys change (:mod:`.balance_keys`; the buttons
+  rewrite them all). The source action and the target's previous actions are never touched.
+  Everything is computed before the first key changes, so an error leaves the scene as it was.
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ from ..core import skeleton
 from ..core.errors import R2ETError
 from ..core.bone_names import normalize_name
 from ..core.types import RetargetResult, Rig
-from . import key_writer
+from . import balance_keys
 
 CACHE_KEY = "r2et_balance_cache"
 """ID property of a result action holding the re-blend cache."""
@@ -291,12 +292,11 @@ def read_settings(obj, cache: Cache, channelbag) -> Settings:
     if settings is None:
         raise R2ETError("The R²ET balance settings are not available (enable the add-on)")
     t = cache.num_frames
-    fcurves = {p: fc for p, fc in _balance_fcurves(channelbag).items() if not fc.mute}
     animated = []
 
     def value(path: str, static: float, lo: float, hi: float) -> np.ndarray | float:
-        fc = fcurves.get(path)
-        if fc is None:
+        fc = channelbag.fcurves.find(path)  # a look-up: scanning every curve's path is slower
+        if fc is None or fc.mute:
             return static
         animated.append(path)
         return np.clip(np.fromiter((fc.evaluate(f) for f in cache.frames), dtype=np.float64, count=t), lo, hi)
@@ -356,11 +356,13 @@ class ReblendReport:
     frames: int
     animated: list[str]
     seconds: float
+    curves: int = 0
+    """F-curves rewritten (those whose keys changed, or all with ``force``); ``keys``: their keys."""
 
     def summary(self) -> str:
         anim = f"; {len(self.animated)} animated setting(s)" if self.animated else ""
         return (f"Re-blended '{self.action}': {self.bones} bones, {self.frames} frames, {self.keys} keys "
-                f"in {self.seconds * 1000:.0f} ms{anim}")
+                f"rewritten ({self.curves} F-curves) in {self.seconds * 1000:.0f} ms{anim}")
 
 
 def _result_action(obj):
@@ -382,69 +384,20 @@ def _result_action(obj):
     return action, slot, channelbag
 
 
-@dataclass
-class _Plan:
-    channelbag: object
-    writes: list
-    """(F-curve or None, data path, index, bone, co (2T,) float32)"""
-    rotations: np.ndarray
-    frames: int
-
-
-def plan(obj, cache: Cache, channelbag, settings: Settings) -> _Plan:
-    """Blend and pose everything a rewrite needs (no key changes yet)."""
-    for name in cache.rig.bone_names:
-        if name not in obj.pose.bones:
-            raise R2ETError(f"'{cache.action}' was made for another armature: '{obj.name}' has no bone '{name}'")
-    rotations = blend_mod.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
-                                                settings.weights, settings.fixed)
-    basis = rig_mod.pose_from_result(cache.rig, rotations, cache.root_positions, cache.extra_rotations)[0]
-    t = cache.num_frames
-    co = np.empty(2 * t, dtype=np.float32)
-    co[0::2] = cache.frames
-    writes = []
-    for b, mode in zip(cache.bones, cache.rotation_modes):
-        name = cache.rig.bone_names[b]
-        path, values = key_writer._rotation_channels(mode, basis[:, b])
-        path = f'pose.bones["{bpy.utils.escape_identifier(name)}"].{path}'
-        for i in range(values.shape[1]):
-            co[1::2] = values[:, i]
-            writes.append((channelbag.fcurves.find(path, index=i), path, i, name, co.copy()))
-    return _Plan(channelbag=channelbag, writes=writes, rotations=rotations, frames=t)
-
-
-def write(obj, p: _Plan) -> int:
-    """Rewrite the planned F-curves (existing keys in place; recreated when their count differs)."""
-    keys = 0
-    n = p.frames
-    for fc, path, index, bone, co in p.writes:
-        if fc is None:
-            fc = p.channelbag.fcurves.new(path, index=index, group_name=bone)
-        points = fc.keyframe_points
-        if len(points) != n:
-            points.clear()
-            points.add(n)
-            points.foreach_set("interpolation", np.full(n, key_writer._LINEAR, dtype=np.int32))
-        points.foreach_set("co", co)
-        fc.update()
-        keys += n
-    obj.update_tag(refresh={"TIME"})
-    return keys
-
-
-def reblend_object(obj, settings: Settings | None = None) -> ReblendReport:
+def reblend_object(obj, settings: Settings | None = None, *, force: bool = False) -> ReblendReport:
     """Re-blend ``obj``'s current result action with its balance settings (or ``settings``) and
-    rewrite the rotation keys of the bones the blend moves. Raises R2ETError (one line), with
-    nothing changed."""
+    rewrite the rotation keys of the bones the blend moves: the curves whose keys change, or all
+    of them with ``force`` (:mod:`.balance_keys`). Raises R2ETError (one line), with nothing
+    changed."""
     t0 = time.perf_counter()
     action, _, channelbag = _result_action(obj)
     cache = load_cache(action)
     if settings is None:
         settings = read_settings(obj, cache, channelbag)
-    p = plan(obj, cache, channelbag, settings)
-    keys = write(obj, p)
+    p = balance_keys.plan(obj, cache, channelbag, settings)
+    keys, curves = balance_keys.write(obj, p, action[CACHE_KEY], force=force)
     return ReblendReport(action=action.name, bones=len(cache.bones), keys=keys, frames=cache.num_frames,
-                         animated=settings.animated, seconds=time.perf_counter() - t0)
+                         animated=settings.animated, seconds=time.perf_counter() - t0, curves=curves)
 
 
 def apply_preset(obj, preset: str) -> tuple[ReblendReport, int]:
@@ -459,7 +412,7 @@ def apply_preset(obj, preset: str) -> tuple[ReblendReport, int]:
     if settings_of_obj is None:
         raise R2ETError("The R²ET balance settings are not available (enable the add-on)")
     settings = _static_settings(obj, cache, values)
-    p = plan(obj, cache, channelbag, settings)  # everything computed before anything changes
+    p = balance_keys.plan(obj, cache, channelbag, settings)  # everything computed before anything changes
     removed = 0
     with _quiet():
         for fc in list(_balance_fcurves(channelbag).values()):
@@ -476,9 +429,9 @@ def apply_preset(obj, preset: str) -> tuple[ReblendReport, int]:
             if wt is not None:
                 js.weight = wt
         settings_of_obj.status = ""
-    keys = write(obj, p)
+    keys, curves = balance_keys.write(obj, p, action[CACHE_KEY], force=True)
     return ReblendReport(action=action.name, bones=len(cache.bones), keys=keys, frames=cache.num_frames,
-                         animated=[], seconds=time.perf_counter() - t0), removed
+                         animated=[], seconds=time.perf_counter() - t0, curves=curves), removed
 
 
 def on_setting_changed(group, _context) -> None:
@@ -555,7 +508,7 @@ def run_operator(op, context, preset: str | None) -> set:
     try:
         obj = target_for(context, op.target)
         if preset is None:
-            report, removed = reblend_object(obj), 0
+            report, removed = reblend_object(obj, force=True), 0
         else:
             report, removed = apply_preset(obj, preset)
     except R2ETError as exc:

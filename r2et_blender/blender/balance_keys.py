@@ -1,0 +1,101 @@
+"""The key rewrite of a re-blend (:mod:`.balance`): blend and pose the cached intermediates into
+the rotation keys of the bones the blend moves, then write the F-curves whose keys change.
+
+Writing is what a re-blend spends most on: Blender sets keyframe points one at a time behind
+``foreach_set`` (no contiguous buffer) and ``FCurve.update()`` recalculates every handle. A
+slider usually changes one joint, so only a few of the curves get new keys. To know which
+without reading the keys back (as slow as writing them), each rewrite records a CRC-32 of
+every curve's float32 ``co`` buffer in the balance cache on the action (``written``: a JSON
+map ``"data path|index" → crc``). Kept in the action, the record is saved with the .blend and
+undone and redone together with the keys. A curve is rewritten when its new keys' CRC differs
+from the record, when it has no record (the keys of the run itself, before the first re-blend),
+or when it is missing or has another number of keys. With ``force`` (the panel's buttons and
+the Re-blend button) every curve is rewritten, so a hand edit of these rotation keys is
+replaced; a slider move rewrites only the curves whose blended keys change.
+"""
+from __future__ import annotations
+
+import json
+import zlib
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..core import blend as blend_mod
+from ..core import rig as rig_mod
+from ..core.errors import R2ETError
+from . import key_writer
+
+WRITTEN_KEY = "written"
+"""Entry of the balance cache group: the CRC of the keys each rewrite left (JSON)."""
+
+
+@dataclass
+class Plan:
+    channelbag: object
+    writes: list
+    """(F-curve or None, data path, index, bone, co (2T,) float32, crc)"""
+    rotations: np.ndarray
+    frames: int
+
+
+def plan(obj, cache, channelbag, settings) -> Plan:
+    """Blend and pose everything a rewrite needs (no key changes yet). ``cache``: a
+    :class:`.balance.Cache`; ``settings``: :class:`.balance.Settings`."""
+    for name in cache.rig.bone_names:
+        if name not in obj.pose.bones:
+            raise R2ETError(f"'{cache.action}' was made for another armature: '{obj.name}' has no bone '{name}'")
+    rotations = blend_mod.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
+                                                settings.weights, settings.fixed)
+    basis = rig_mod.pose_from_result(cache.rig, rotations, cache.root_positions, cache.extra_rotations)[0]
+    t = cache.num_frames
+    writes = []
+    for b, mode in zip(cache.bones, cache.rotation_modes):
+        name = cache.rig.bone_names[b]
+        path, values = key_writer._rotation_channels(mode, basis[:, b])
+        path = f'pose.bones["{bpy.utils.escape_identifier(name)}"].{path}'
+        co = np.empty((values.shape[1], 2 * t), dtype=np.float32)
+        co[:, 0::2] = cache.frames
+        co[:, 1::2] = values.T
+        for i in range(values.shape[1]):
+            writes.append((channelbag.fcurves.find(path, index=i), path, i, name, co[i], zlib.crc32(co[i])))
+    return Plan(channelbag=channelbag, writes=writes, rotations=rotations, frames=t)
+
+
+def _record(group) -> dict:
+    try:
+        record = json.loads(group[WRITTEN_KEY])
+    except (KeyError, TypeError, ValueError):
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+def write(obj, p: Plan, group, *, force: bool = False) -> tuple[int, int]:
+    """Rewrite the planned F-curves whose keys change (all with ``force``; existing keys in
+    place, recreated when their count differs) and record what was written in ``group`` (the
+    action's balance cache). Returns (keys written, curves written)."""
+    record = {} if force else _record(group)
+    keys = curves = 0
+    n = p.frames
+    for fc, path, index, bone, co, crc in p.writes:
+        name = f"{path}|{index}"
+        if fc is not None and record.get(name) == crc and len(fc.keyframe_points) == n:
+            continue
+        if fc is None:
+            fc = p.channelbag.fcurves.new(path, index=index, group_name=bone)
+        points = fc.keyframe_points
+        if len(points) != n:
+            points.clear()
+            points.add(n)
+            points.foreach_set("interpolation", np.full(n, key_writer._LINEAR, dtype=np.int32))
+        points.foreach_set("co", co)
+        fc.update()
+        record[name] = crc
+        keys += n
+        curves += 1
+    if curves or WRITTEN_KEY not in group:
+        group[WRITTEN_KEY] = json.dumps(record)
+    if curves:
+        obj.update_tag(refresh={"TIME"})
+    return keys, curves
