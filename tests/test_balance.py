@@ -129,6 +129,50 @@ def test_r2et_run_caches_and_a_slider_rewrites_only_the_moved_bones(scene, insta
             assert np.array_equal(after[key][0], f) and np.array_equal(after[key][1], v), key
 
 
+def test_a_slider_rewrites_only_the_curves_whose_keys_change(scene, installed_extension):
+    import json
+
+    import bpy
+
+    balance = _ext(installed_extension, "blender.balance")
+    blend = _ext(installed_extension, "core.blend")
+    src, tgt = _pair()
+    _run(installed_extension, src, tgt)
+    action = tgt.animation_data.action
+    cache = balance.load_cache(action)
+    settings = tgt.r2et_balance
+    settings.LeftArm.gain = 0.5  # the first re-blend rewrites every moved curve (the run's keys have no record)
+    assert settings.status == ""
+    record = json.loads(action[balance.CACHE_KEY]["written"])
+    expected = _expected_keys(installed_extension, tgt, cache, blend.reblend(cache.info, 0.8, {"LeftArm": 0.5}))
+    assert set(record) == {f"{p}|{i}" for p, i in expected}
+    # Hand edits of a LeftArm and a LeftLeg key, then a LeftArm slider move: LeftArm's curves are
+    # rewritten, every other curve keeps its keys (the LeftLeg edit included).
+    from bpy_extras import anim_utils
+
+    cb = anim_utils.action_get_channelbag_for_slot(action, tgt.animation_data.action_slot)
+    for bone in ("LeftArm", "LeftLeg"):
+        kp = cb.fcurves.find(f'pose.bones["{bone}"].rotation_quaternion', index=1).keyframe_points[3]
+        kp.co = (kp.co[0], kp.co[1] + 0.5)
+    before = _curves(action)
+    settings.LeftArm.gain = 0.7
+    assert settings.status == ""
+    after = _curves(action)
+    expected = _expected_keys(installed_extension, tgt, cache, blend.reblend(cache.info, 0.8, {"LeftArm": 0.7}))
+    arm_keys = {k for k in expected if '"LeftArm"' in k[0]}
+    _assert_keys({k: after[k] for k in arm_keys}, {k: expected[k] for k in arm_keys}, cache.frames)
+    for key, (f, v) in before.items():
+        if key not in arm_keys:
+            assert np.array_equal(after[key][1], v), key
+    leg = ('pose.bones["LeftLeg"].rotation_quaternion', 1)
+    assert abs(after[leg][1][3] - expected[leg][3]) > 0.4  # the hand edit is still there
+    report = balance.reblend_object(tgt)  # nothing changed since: nothing rewritten
+    assert (report.curves, report.keys) == (0, 0)
+    # The Re-blend button rewrites them all: the edit goes.
+    assert bpy.ops.r2et.balance(preset="current", target="Tgt") == {"FINISHED"}
+    _assert_keys(_curves(action), expected, cache.frames)
+
+
 def test_buttons(scene, installed_extension):
     import bpy
 

@@ -23,6 +23,7 @@ import bpy
 import numpy as np
 
 from ..core import blend as blend_mod
+from ..core import quaternion as Q
 from ..core import rig as rig_mod
 from ..core.errors import R2ETError
 from . import key_writer
@@ -37,6 +38,7 @@ class Plan:
     writes: list
     """(F-curve or None, data path, index, bone, co (2T,) float32, crc)"""
     rotations: np.ndarray
+    """The blended rotations: (T, 22, 4), or (T, n, 4) of the rewritten bones' joints alone."""
     frames: int
 
 
@@ -46,14 +48,26 @@ def plan(obj, cache, channelbag, settings) -> Plan:
     for name in cache.rig.bone_names:
         if name not in obj.pose.bones:
             raise R2ETError(f"'{cache.action}' was made for another armature: '{obj.name}' has no bone '{name}'")
-    rotations = blend_mod.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
-                                                settings.weights, settings.fixed)
-    basis = rig_mod.pose_from_result(cache.rig, rotations, cache.root_positions, cache.extra_rotations)[0]
+    factors = rig_mod.joint_basis_factors(cache.rig, cache.bones)
+    if factors is not None:  # the usual limbs: each bone's keys follow its own joint alone
+        rotations = blend_mod.blend_joints_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
+                                                     settings.weights, settings.fixed, factors[0])
+        basis = rig_mod.joint_basis(factors, rotations)  # (n, T, 4)
+    else:
+        rotations = blend_mod.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
+                                                    settings.weights, settings.fixed)
+        basis = rig_mod.pose_from_result(cache.rig, rotations, cache.root_positions,
+                                         cache.extra_rotations)[0][:, cache.bones].transpose(1, 0, 2)
     t = cache.num_frames
     writes = []
-    for b, mode in zip(cache.bones, cache.rotation_modes):
+    quats = [i for i, mode in enumerate(cache.rotation_modes) if mode == "QUATERNION"]
+    continuous = dict(zip(quats, Q.make_continuous(basis[quats], axis=1))) if quats else {}  # in one go
+    for i, (b, mode) in enumerate(zip(cache.bones, cache.rotation_modes)):
         name = cache.rig.bone_names[b]
-        path, values = key_writer._rotation_channels(mode, basis[:, b])
+        if i in continuous:
+            path, values = "rotation_quaternion", continuous[i]  # as key_writer._rotation_channels
+        else:
+            path, values = key_writer._rotation_channels(mode, basis[i])
         path = f'pose.bones["{bpy.utils.escape_identifier(name)}"].{path}'
         co = np.empty((values.shape[1], 2 * t), dtype=np.float32)
         co[:, 0::2] = cache.frames

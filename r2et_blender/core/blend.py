@@ -176,6 +176,18 @@ def blend_numpy_per_frame(q_sem, q_shape, w, strength=0.8, joint_weights=None, j
     return _nlerp(q_sem, q_shape, blend_factors_per_frame(w, strength, joint_weights, joint_modes))
 
 
+def blend_joints_per_frame(q_sem, q_shape, w, strength, joint_weights, joint_modes, joints) -> np.ndarray:
+    """:func:`blend_numpy_per_frame` for the joints ``joints`` (n,) alone: (T, n, 4), the same
+    values as the full blend's columns (the blend is per joint)."""
+    w = np.asarray(w, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != NUM_JOINTS:
+        raise R2ETError(f"w must be (T, {NUM_JOINTS}), got {w.shape}")
+    k, weights, fixed = per_frame_coefficients(w.shape[0], strength, joint_weights, joint_modes)
+    weights = weights[:, joints]
+    f = np.where(fixed[:, joints], np.clip(weights, 0.0, 1.0), np.clip(k * weights * w[:, joints], 0.0, 1.0))
+    return _nlerp(np.asarray(q_sem)[:, joints], np.asarray(q_shape)[:, joints], f)
+
+
 def reblend_per_frame(info: Mapping[str, Any] | RetargetResult, strength=None, joint_weights=None,
                       joint_modes=None) -> np.ndarray:
     """:func:`reblend` with settings that may change per frame (see :func:`per_frame_coefficients`)."""
