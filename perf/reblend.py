@@ -4,13 +4,17 @@ rotation keys of the bones the blend moves) for 1,000 frames. Target (issue #16)
 Run: .venv/bin/python perf/reblend.py [--frames 1000] [--repeat 20] [--convention mixamo]
 Builds a synthetic test character (tests/rigs.py, fingers and twist bones included), writes a
 synthetic R²ET result (q_sem, q_shape on the 10 shape joints, gate w) through the key writer and
-the balance cache exactly as ``pipeline.retarget_objects`` does, then times
-``balance.reblend_object`` (what every slider move and button runs), a slider move through
-its update callback, and the same re-blend with animated settings (strength and two joints keyed).
+the balance cache exactly as ``pipeline.retarget_objects`` does, then times slider moves
+through their update callback (one joint's gain: its bone's curves change; the strength: every
+moved bone's curves change), the Re-blend button's forced rewrite of every moved curve
+(``balance.reblend_object(force=True)``), a re-blend where nothing changed, and the forced
+rewrite with animated settings (strength and two joints keyed). A slider rewrites only the
+curves whose keys change (``blender/balance_keys.py``).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 
@@ -79,12 +83,27 @@ def main() -> None:
     print(f"re-blend: {t} frames, {len(rig.bone_names)}-bone {args.convention} rig, {rep.bones} bones rewritten "
           f"({rep.keys} keys; {len(cache.rig.bone_names)} bones posed)")
     print(f"  storing the cache after the run (pipeline hook): {stored * 1000:.1f} ms")
-    static = timed(lambda: balance.reblend_object(arm), args.repeat)
-    print(line("re-blend + key rewrite (balance.reblend_object)", static))
+    def rewritten(move) -> int:
+        """F-curves one settings change rewrites (their records in the cache change)."""
+        before = json.loads(written.action[balance.CACHE_KEY]["written"])
+        move()
+        after = json.loads(written.action[balance.CACHE_KEY]["written"])
+        return sum(after[k] != before.get(k) for k in after)
+
+    n_joint = rewritten(lambda: setattr(settings.LeftArm, "gain", 1.1))
+    n_strength = rewritten(lambda: setattr(settings, "strength", 0.75))
     values = iter(np.linspace(0.0, 2.0, args.repeat))
-    slider = timed(lambda: setattr(settings.LeftArm, "gain", float(next(values))), args.repeat)
+    joint = timed(lambda: setattr(settings.LeftArm, "gain", float(next(values))), args.repeat)
     assert settings.status == "", settings.status
-    print(line("slider move (property update callback)", slider))
+    print(line(f"slider move, one joint (LeftArm gain: {n_joint} curves rewritten)", joint))
+    values = iter(np.linspace(0.1, 0.95, args.repeat))  # its range is [0, 1]
+    strength = timed(lambda: setattr(settings, "strength", float(next(values))), args.repeat)
+    assert settings.status == "", settings.status
+    print(line(f"slider move, strength ({n_strength} curves rewritten)", strength))
+    forced = timed(lambda: balance.reblend_object(arm, force=True), args.repeat)
+    print(line("Re-blend button (reblend_object(force=True): every moved curve)", forced))
+    same = timed(lambda: balance.reblend_object(arm), args.repeat)
+    print(line("re-blend, nothing changed (reblend_object: no curve rewritten)", same))
     # Animated settings: strength and two joints keyed over the clip.
     settings.keyframe_insert("strength", frame=1)
     settings.LeftArm.keyframe_insert("gain", frame=1)
@@ -93,10 +112,12 @@ def main() -> None:
     settings.keyframe_insert("strength", frame=t)
     settings.LeftArm.keyframe_insert("gain", frame=t)
     settings.RightForeArm.keyframe_insert("mode", frame=t // 2)
-    animated = timed(lambda: balance.reblend_object(arm), args.repeat)
-    print(line(f"re-blend with {len(balance.animated_paths(arm))} animated settings", animated))
-    best = min(static)
-    print(f"target <= 10 ms: {'met' if best <= 0.010 else 'NOT met'} ({best * 1000:.1f} ms)")
+    animated = timed(lambda: balance.reblend_object(arm, force=True), args.repeat)
+    print(line(f"Re-blend button with {len(balance.animated_paths(arm))} animated settings", animated))
+    for label, times in (("one-joint slider move", joint), ("strength slider move", strength)):
+        best = min(times)
+        print(f"target <= 10 ms, {label}: {'met' if best <= 0.010 else 'NOT met'} "
+              f"(best {best * 1000:.1f} ms, median {statistics.median(times) * 1000:.1f} ms)")
 
 
 if __name__ == "__main__":

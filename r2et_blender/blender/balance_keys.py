@@ -42,13 +42,29 @@ class Plan:
     frames: int
 
 
+_FACTORS: dict = {}
+"""Memo of :func:`..core.rig.joint_basis_factors` per cached rig part (a slider calls a re-blend
+many times for the same cache), keyed by what they are computed from."""
+
+
+def _factors(cache):
+    rig = cache.rig
+    key = (tuple(cache.bones), rig.parents.tobytes(), rig.joint_bones.tobytes(), rig.rest_rotations.tobytes(),
+           rig.alignment.tobytes())
+    if key not in _FACTORS:
+        if len(_FACTORS) > 64:
+            _FACTORS.clear()
+        _FACTORS[key] = rig_mod.joint_basis_factors(rig, cache.bones)
+    return _FACTORS[key]
+
+
 def plan(obj, cache, channelbag, settings) -> Plan:
     """Blend and pose everything a rewrite needs (no key changes yet). ``cache``: a
     :class:`.balance.Cache`; ``settings``: :class:`.balance.Settings`."""
     for name in cache.rig.bone_names:
         if name not in obj.pose.bones:
             raise R2ETError(f"'{cache.action}' was made for another armature: '{obj.name}' has no bone '{name}'")
-    factors = rig_mod.joint_basis_factors(cache.rig, cache.bones)
+    factors = _factors(cache)
     if factors is not None:  # the usual limbs: each bone's keys follow its own joint alone
         rotations = blend_mod.blend_joints_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
                                                      settings.weights, settings.fixed, factors[0])
