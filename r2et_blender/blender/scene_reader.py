@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import math
 
+import bmesh
 import bpy
 import numpy as np
 
@@ -290,7 +291,9 @@ def _mesh_arrays(mesh_obj, rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray
 def _skin_weights(mesh_obj, bone_names) -> np.ndarray:
     """(V, B) float32 vertex-group weights of the groups named like ``bone_names`` (other groups
     ignored). Blender has no bulk access to vertex-group weights, so the (group, weight) pairs
-    are gathered in one pass over the vertices and scattered with numpy."""
+    are gathered in one pass over the vertices and scattered with numpy; the pass goes over a
+    bmesh's deform layer (each vertex's weights as two lists), which with the conversion takes
+    less than half the time of ``MeshVertex.groups`` (a Python object per weight)."""
     me = mesh_obj.data
     n, nb = len(me.vertices), len(bone_names)
     names = {name: i for i, name in enumerate(bone_names)}
@@ -303,13 +306,20 @@ def _skin_weights(mesh_obj, bone_names) -> np.ndarray:
     if not (bone_of_group >= 0).any() or n == 0:
         return weights
     counts, group, value = [], [], []
-    add_count, add_group, add_value = counts.append, group.append, value.append
-    for v in me.vertices:
-        gs = v.groups
-        add_count(len(gs))
-        for g in gs:
-            add_group(g.group)
-            add_value(g.weight)
+    add_count, add_groups, add_values = counts.append, group.extend, value.extend
+    bm = bmesh.new()
+    try:
+        bm.from_mesh(me)
+        layer = bm.verts.layers.deform.active
+        if layer is None:
+            return weights
+        for v in bm.verts:
+            dv = v[layer]
+            add_count(len(dv))
+            add_groups(dv.keys())  # keys and values in the same (stored) order
+            add_values(dv.values())
+    finally:
+        bm.free()
     if not group:
         return weights
     rows = np.repeat(np.arange(n), counts)
