@@ -44,17 +44,22 @@ def synthetic_result(rig, t: int, seed: int = 0) -> RetargetResult:
                                 "joint_weights": None, "joint_modes": None})
 
 
-def timed(fn, repeat: int) -> list[float]:
-    out = []
+def timed(fn, repeat: int) -> tuple[list[float], list[float]]:
+    """(wall seconds, process seconds) of ``repeat`` calls: on a loaded machine the process time
+    says what the call itself costs."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        out.append(time.perf_counter() - t0)
-    return out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
-def line(label: str, times: list[float]) -> str:
-    return f"  {label}: best {min(times) * 1000:.1f} ms, median {statistics.median(times) * 1000:.1f} ms"
+def line(label: str, times: tuple[list[float], list[float]]) -> str:
+    wall, cpu = times
+    return (f"  {label}: best {min(wall) * 1000:.1f} ms, median {statistics.median(wall) * 1000:.1f} ms "
+            f"(process time: best {min(cpu) * 1000:.1f} ms, median {statistics.median(cpu) * 1000:.1f} ms)")
 
 
 def main() -> None:
@@ -114,9 +119,9 @@ def main() -> None:
     settings.RightForeArm.keyframe_insert("mode", frame=t // 2)
     animated = timed(lambda: balance.reblend_object(arm, force=True), args.repeat)
     print(line(f"Re-blend button with {len(balance.animated_paths(arm))} animated settings", animated))
-    for label, times in (("one-joint slider move", joint), ("strength slider move", strength)):
+    for label, (times, _) in (("one-joint slider move", joint), ("strength slider move", strength)):
         best = min(times)
-        print(f"target <= 10 ms, {label}: {'met' if best <= 0.010 else 'NOT met'} "
+        print(f"target <= 10 ms (wall), {label}: {'met' if best <= 0.010 else 'NOT met'} "
               f"(best {best * 1000:.1f} ms, median {statistics.median(times) * 1000:.1f} ms)")
 
 

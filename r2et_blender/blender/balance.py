@@ -46,7 +46,7 @@ from ..core.bone_names import normalize_name
 from ..core.types import RetargetResult, Rig
 from . import balance_keys
 
-CACHE_KEY = "r2et_balance_cache"
+CACHE_KEY = balance_keys.CACHE_KEY
 """ID property of a result action holding the re-blend cache."""
 METHOD_KEY = "r2et_method"
 """ID property of every result action: the method that made it."""
@@ -394,7 +394,7 @@ def reblend_object(obj, settings: Settings | None = None, *, force: bool = False
     cache = load_cache(action)
     if settings is None:
         settings = read_settings(obj, cache, channelbag)
-    p = balance_keys.plan(obj, cache, channelbag, settings)
+    p = balance_keys.plan(obj, cache, channelbag, settings, balance_keys.cache_identity(action, cache))
     keys, curves = balance_keys.write(obj, p, action[CACHE_KEY], force=force)
     return ReblendReport(action=action.name, bones=len(cache.bones), keys=keys, frames=cache.num_frames,
                          animated=settings.animated, seconds=time.perf_counter() - t0, curves=curves)
@@ -412,7 +412,8 @@ def apply_preset(obj, preset: str) -> tuple[ReblendReport, int]:
     if settings_of_obj is None:
         raise R2ETError("The R²ET balance settings are not available (enable the add-on)")
     settings = _static_settings(obj, cache, values)
-    p = balance_keys.plan(obj, cache, channelbag, settings)  # everything computed before anything changes
+    p = balance_keys.plan(obj, cache, channelbag, settings,  # everything computed before anything changes
+                          balance_keys.cache_identity(action, cache))
     removed = 0
     with _quiet():
         for fc in list(_balance_fcurves(channelbag).values()):

@@ -28,6 +28,8 @@ from ..core import rig as rig_mod
 from ..core.errors import R2ETError
 from . import key_writer
 
+CACHE_KEY = "r2et_balance_cache"
+"""ID property of a result action holding the re-blend cache (:mod:`.balance`)."""
 WRITTEN_KEY = "written"
 """Entry of the balance cache group: the CRC of the keys each rewrite left (JSON)."""
 
@@ -37,8 +39,6 @@ class Plan:
     channelbag: object
     writes: list
     """(F-curve or None, data path, index, bone, co (2T,) float32, crc)"""
-    rotations: np.ndarray
-    """The blended rotations: (T, 22, 4), or (T, n, 4) of the rewritten bones' joints alone."""
     frames: int
 
 
@@ -58,39 +58,83 @@ def _factors(cache):
     return _FACTORS[key]
 
 
-def plan(obj, cache, channelbag, settings) -> Plan:
-    """Blend and pose everything a rewrite needs (no key changes yet). ``cache``: a
-    :class:`.balance.Cache`; ``settings``: :class:`.balance.Settings`."""
-    for name in cache.rig.bone_names:
-        if name not in obj.pose.bones:
-            raise R2ETError(f"'{cache.action}' was made for another armature: '{obj.name}' has no bone '{name}'")
-    factors = _factors(cache)
-    if factors is not None:  # the usual limbs: each bone's keys follow its own joint alone
-        rotations = blend_mod.blend_joints_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
-                                                     settings.weights, settings.fixed, factors[0])
-        basis = rig_mod.joint_basis(factors, rotations)  # (n, T, 4)
-    else:
-        rotations = blend_mod.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
-                                                    settings.weights, settings.fixed)
-        basis = rig_mod.pose_from_result(cache.rig, rotations, cache.root_positions,
-                                         cache.extra_rotations)[0][:, cache.bones].transpose(1, 0, 2)
+_ROWS: dict = {}
+"""Memo of the last keys computed per rewritten bone: {cache identity: {bone: (settings of its
+joint, (name, path, co))}}. A slider move changes one joint's settings, so the other bones'
+keys are taken from here instead of being blended and posed again."""
+
+
+def cache_identity(action, cache) -> tuple:
+    """What a cache's keys are computed from, cheaply: the action, its cache's description and
+    sums of the cached intermediates (a cache is written once per run)."""
+    return (action.session_uid, action[CACHE_KEY]["meta"], float(cache.q_sem.sum()), float(cache.q_shape.sum()),
+            float(cache.w.sum()))
+
+
+def _channels(cache, bones: list[int], basis: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+    """(bone name, data path, co (C, 2T) float32) of each of ``bones`` (indices into
+    ``cache.bones``), from their basis rotations (len(bones), T, 4)."""
     t = cache.num_frames
-    writes = []
-    quats = [i for i, mode in enumerate(cache.rotation_modes) if mode == "QUATERNION"]
+    modes = [cache.rotation_modes[i] for i in bones]
+    quats = [k for k, mode in enumerate(modes) if mode == "QUATERNION"]
     continuous = dict(zip(quats, Q.make_continuous(basis[quats], axis=1))) if quats else {}  # in one go
-    for i, (b, mode) in enumerate(zip(cache.bones, cache.rotation_modes)):
-        name = cache.rig.bone_names[b]
-        if i in continuous:
-            path, values = "rotation_quaternion", continuous[i]  # as key_writer._rotation_channels
+    out = []
+    for k, (i, mode) in enumerate(zip(bones, modes)):
+        name = cache.rig.bone_names[cache.bones[i]]
+        if k in continuous:
+            path, values = "rotation_quaternion", continuous[k]  # as key_writer._rotation_channels
         else:
-            path, values = key_writer._rotation_channels(mode, basis[i])
-        path = f'pose.bones["{bpy.utils.escape_identifier(name)}"].{path}'
+            path, values = key_writer._rotation_channels(mode, basis[k])
         co = np.empty((values.shape[1], 2 * t), dtype=np.float32)
         co[:, 0::2] = cache.frames
         co[:, 1::2] = values.T
-        for i in range(values.shape[1]):
+        out.append((name, f'pose.bones["{bpy.utils.escape_identifier(name)}"].{path}', co))
+    return out
+
+
+def _rows(cache, settings, identity) -> list[tuple[str, str, np.ndarray]]:
+    """:func:`_channels` of every rewritten bone."""
+    factors = _factors(cache)
+    everyone = list(range(len(cache.bones)))
+    if factors is None:
+        rotations = blend_mod.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
+                                                    settings.weights, settings.fixed)
+        basis = rig_mod.pose_from_result(cache.rig, rotations, cache.root_positions, cache.extra_rotations)[0]
+        return _channels(cache, everyone, basis[:, cache.bones].transpose(1, 0, 2))
+    # The usual limbs: each bone's keys follow its own joint (and that joint's settings) alone.
+    joints, m = factors
+    strength = np.ascontiguousarray(settings.strength).tobytes()
+    wanted = [(strength, np.ascontiguousarray(settings.weights[:, j]).tobytes(),
+               np.ascontiguousarray(settings.fixed[:, j]).tobytes()) for j in joints]
+    if identity is None:
+        memo = {}
+    else:
+        if identity not in _ROWS:
+            _ROWS.clear()  # one cache at a time: the one being balanced
+            _ROWS[identity] = {}
+        memo = _ROWS[identity]
+    missing = [i for i in everyone if i not in memo or memo[i][0] != wanted[i]]
+    if missing:
+        rotations = blend_mod.blend_joints_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
+                                                     settings.weights, settings.fixed, joints[missing])
+        basis = rig_mod.joint_basis((joints[missing], m[missing]), rotations)
+        for i, row in zip(missing, _channels(cache, missing, basis)):
+            memo[i] = (wanted[i], row)
+    return [memo[i][1] for i in everyone]
+
+
+def plan(obj, cache, channelbag, settings, identity=None) -> Plan:
+    """Blend and pose everything a rewrite needs (no key changes yet). ``cache``: a
+    :class:`.balance.Cache`; ``settings``: :class:`.balance.Settings`; ``identity``: the
+    cache's :func:`cache_identity` (None: nothing is taken from or kept in the memo)."""
+    for name in cache.rig.bone_names:
+        if name not in obj.pose.bones:
+            raise R2ETError(f"'{cache.action}' was made for another armature: '{obj.name}' has no bone '{name}'")
+    writes = []
+    for name, path, co in _rows(cache, settings, identity):
+        for i in range(co.shape[0]):
             writes.append((channelbag.fcurves.find(path, index=i), path, i, name, co[i], zlib.crc32(co[i])))
-    return Plan(channelbag=channelbag, writes=writes, rotations=rotations, frames=t)
+    return Plan(channelbag=channelbag, writes=writes, frames=cache.num_frames)
 
 
 def _record(group) -> dict:
