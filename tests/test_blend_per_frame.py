@@ -209,36 +209,43 @@ def test_bones_moved_by_matches_the_key_writer_maths(variant):
         B.sub_rig(rig, moved)  # not closed under parents
 
 
-@pytest.mark.parametrize("variant", ["plain", "canonical", "no_shoulders", "arm_under_neck", "hand_under_arm"])
-def test_joint_basis_shortcut_matches_pose_from_result(variant):
+@pytest.mark.parametrize("variant", ["plain", "twist_at_rest", "twist_extra", "no_shoulders", "arm_under_neck",
+                                     "hand_under_arm"])
+def test_limb_basis_matches_pose_from_result(variant):
     """The re-blend's shortcut (each limb bone's basis from its own joint's local rotation) gives
-    pose_from_result's basis where it applies, and declines where a bone's parent is not its
-    joint's skeleton parent (a twist bone between arm and forearm, a missing shoulder, another
-    hierarchy)."""
+    pose_from_result's basis where it applies (a twist bone between arm and forearm at its rest
+    or with a rotation of its own included), and declines where a bone's nearest mapped
+    ancestor is not its joint's skeleton parent (a missing shoulder, another hierarchy)."""
+    from r2et_blender.core import limb_basis as L
+
     kw = {
-        "plain": {"twist": False},
-        "canonical": {},
+        "plain": {"twist": False}, "twist_at_rest": {}, "twist_extra": {},
         "no_shoulders": {"drop": ("LeftShoulder", "RightShoulder", "Spine1")},
         "arm_under_neck": {"reparent": {"RightArm": "Neck"}},
         "hand_under_arm": {"reparent": {"RightHand": "RightArm"}, "twist": False},
     }[variant]
     rig = make_test_rig(**kw)
     moved = B.bones_moved_by(rig)
-    factors = R.joint_basis_factors(rig, moved)
-    if variant != "plain":
-        assert factors is None
-        return
-    assert factors is not None
     rng = np.random.default_rng(9)
     t = 6
+    extras = {"lefthandindex1": Q.normalize(Q.identity((t,)) + 0.2 * rng.normal(size=(t, 4)))}
+    if variant == "twist_extra":
+        extras["leftarmtwist"] = Q.normalize(Q.identity((t,)) + 0.2 * rng.normal(size=(t, 4)))
+    factors = L.limb_basis(rig, moved, extras)
+    if variant in ("no_shoulders", "arm_under_neck", "hand_under_arm"):
+        assert factors is None
+        return
+    assert factors is not None and bool(factors.left) == (variant == "twist_extra")
     rot = Q.normalize(Q.identity((t, J)) + 0.3 * rng.normal(size=(t, J, 4)))
-    extras = {"leftarmtwist": Q.normalize(Q.identity((t,)) + 0.2 * rng.normal(size=(t, 4)))}
     full = R.pose_from_result(rig, rot, np.zeros((t, 3)), extras)[0][:, moved]
-    fast = R.joint_basis(factors, rot[:, factors[0]]).transpose(1, 0, 2)
+    fast = factors.basis(rot[:, factors.joints]).transpose(1, 0, 2)
     assert np.abs(fast - full).max() < 1e-12
+    some = [1, 4, 2]
+    part = factors.subset(some).basis(rot[:, factors.joints[some]])
+    assert np.abs(part - fast.transpose(1, 0, 2)[some]).max() < 1e-15
     # The per-joint blend gives the full blend's columns.
     q_shape = Q.normalize(rot + 0.2 * rng.normal(size=rot.shape))
     w = rng.uniform(size=(t, J))
     k, weights, fixed = rng.uniform(size=t), rng.uniform(0, 2, size=(t, J)), rng.uniform(size=(t, J)) < 0.3
-    part = B.blend_joints_per_frame(rot, q_shape, w, k, weights, fixed, factors[0])
-    assert np.array_equal(part, B.blend_numpy_per_frame(rot, q_shape, w, k, weights, fixed)[:, factors[0]])
+    part = B.blend_joints_per_frame(rot, q_shape, w, k, weights, fixed, factors.joints)
+    assert np.array_equal(part, B.blend_numpy_per_frame(rot, q_shape, w, k, weights, fixed)[:, factors.joints])

@@ -23,6 +23,7 @@ import bpy
 import numpy as np
 
 from ..core import blend as blend_mod
+from ..core import limb_basis
 from ..core import quaternion as Q
 from ..core import rig as rig_mod
 from ..core.errors import R2ETError
@@ -43,19 +44,17 @@ class Plan:
 
 
 _FACTORS: dict = {}
-"""Memo of :func:`..core.rig.joint_basis_factors` per cached rig part (a slider calls a re-blend
-many times for the same cache), keyed by what they are computed from."""
+"""Memo of :func:`..core.limb_basis.limb_basis` per cache identity (a slider calls a re-blend
+many times for the same cache)."""
 
 
-def _factors(cache):
-    rig = cache.rig
-    key = (tuple(cache.bones), rig.parents.tobytes(), rig.joint_bones.tobytes(), rig.rest_rotations.tobytes(),
-           rig.alignment.tobytes())
-    if key not in _FACTORS:
-        if len(_FACTORS) > 64:
-            _FACTORS.clear()
-        _FACTORS[key] = rig_mod.joint_basis_factors(rig, cache.bones)
-    return _FACTORS[key]
+def _factors(cache, identity):
+    if identity is None:
+        return limb_basis.limb_basis(cache.rig, cache.bones, cache.extra_rotations)
+    if identity not in _FACTORS:
+        _FACTORS.clear()  # one cache at a time: the one being balanced
+        _FACTORS[identity] = limb_basis.limb_basis(cache.rig, cache.bones, cache.extra_rotations)
+    return _FACTORS[identity]
 
 
 _ROWS: dict = {}
@@ -68,7 +67,7 @@ def cache_identity(action, cache) -> tuple:
     """What a cache's keys are computed from, cheaply: the action, its cache's description and
     sums of the cached intermediates (a cache is written once per run)."""
     return (action.session_uid, action[CACHE_KEY]["meta"], float(cache.q_sem.sum()), float(cache.q_shape.sum()),
-            float(cache.w.sum()))
+            float(cache.w.sum()), tuple(float(e.sum()) for e in cache.extra_rotations.values()))
 
 
 def _channels(cache, bones: list[int], basis: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
@@ -94,7 +93,7 @@ def _channels(cache, bones: list[int], basis: np.ndarray) -> list[tuple[str, str
 
 def _rows(cache, settings, identity) -> list[tuple[str, str, np.ndarray]]:
     """:func:`_channels` of every rewritten bone."""
-    factors = _factors(cache)
+    factors = _factors(cache, identity)
     everyone = list(range(len(cache.bones)))
     if factors is None:
         rotations = blend_mod.blend_numpy_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
@@ -102,10 +101,9 @@ def _rows(cache, settings, identity) -> list[tuple[str, str, np.ndarray]]:
         basis = rig_mod.pose_from_result(cache.rig, rotations, cache.root_positions, cache.extra_rotations)[0]
         return _channels(cache, everyone, basis[:, cache.bones].transpose(1, 0, 2))
     # The usual limbs: each bone's keys follow its own joint (and that joint's settings) alone.
-    joints, m = factors
     strength = np.ascontiguousarray(settings.strength).tobytes()
     wanted = [(strength, np.ascontiguousarray(settings.weights[:, j]).tobytes(),
-               np.ascontiguousarray(settings.fixed[:, j]).tobytes()) for j in joints]
+               np.ascontiguousarray(settings.fixed[:, j]).tobytes()) for j in factors.joints]
     if identity is None:
         memo = {}
     else:
@@ -115,10 +113,10 @@ def _rows(cache, settings, identity) -> list[tuple[str, str, np.ndarray]]:
         memo = _ROWS[identity]
     missing = [i for i in everyone if i not in memo or memo[i][0] != wanted[i]]
     if missing:
+        part = factors.subset(missing)
         rotations = blend_mod.blend_joints_per_frame(cache.q_sem, cache.q_shape, cache.w, settings.strength,
-                                                     settings.weights, settings.fixed, joints[missing])
-        basis = rig_mod.joint_basis((joints[missing], m[missing]), rotations)
-        for i, row in zip(missing, _channels(cache, missing, basis)):
+                                                     settings.weights, settings.fixed, part.joints)
+        for i, row in zip(missing, _channels(cache, missing, part.basis(rotations))):
             memo[i] = (wanted[i], row)
     return [memo[i][1] for i in everyone]
 

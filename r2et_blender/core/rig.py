@@ -330,41 +330,6 @@ def pose_from_result(rig: Rig, rotations: np.ndarray, root_positions: np.ndarray
     return Q.normalize(basis), location, Q.normalize(pose), written
 
 
-def joint_basis_factors(rig: Rig, bones: Sequence[int]) -> tuple[np.ndarray, np.ndarray] | None:
-    """Constants that give ``bones``' basis rotations (:func:`pose_from_result`'s first output)
-    from their joints' local rotations alone, or None when that does not hold for every bone.
-
-    It holds for a bone mapped to joint j whose parent bone is the one mapped to j's skeleton
-    parent (or that has no parent, j being the hips): then ``W_p⁻¹ W_j`` is j's local rotation
-    q_j and the basis is ``L · q_j · R`` with ``L = R_rest⁻¹ · D_p⁻¹`` (``R_rest⁻¹`` at the
-    root) and ``R = D · R_rest``, a linear map of q_j. This skips the forward kinematics of the
-    whole rig where a re-blend rewrites a few limb bones. Returns ``(joints (n,), M (n, 4, 4))``
-    with basis = M · q_j.
-    """
-    joint_of = {int(b): j for j, b in enumerate(rig.joint_bones) if b >= 0}
-    bones = [int(b) for b in bones]
-    joints = [joint_of.get(b) for b in bones]
-    for b, j in zip(bones, joints):
-        p = int(rig.parents[b])
-        if j is None or (p < 0 and j != 0) or (p >= 0 and (S.PARENTS[j] < 0 or joint_of.get(p) != S.PARENTS[j])):
-            return None
-    parents = np.array([int(rig.parents[b]) for b in bones], dtype=np.int64)
-    rr, d = rig.rest_rotations[bones], rig.alignment[bones]
-    left = np.where((parents >= 0)[:, None], Q.inverse(rig.alignment[np.maximum(parents, 0)]), Q.identity(()))
-    left = Q.multiply(Q.inverse(rr), left)
-    right = Q.multiply(d, rr)
-    unit = np.eye(4)[:, None, :]  # M's column k is the map applied to the k-th unit quaternion
-    cols = Q.multiply(Q.multiply(left[None], np.broadcast_to(unit, (4, len(bones), 4))), right[None])
-    return np.asarray(joints, dtype=np.int64), np.ascontiguousarray(cols.transpose(1, 2, 0))
-
-
-def joint_basis(factors: tuple[np.ndarray, np.ndarray], local: np.ndarray) -> np.ndarray:
-    """(n, T, 4) basis rotations (bone first) from :func:`joint_basis_factors` and the joints'
-    local rotations ``local`` (T, n, 4), unit length as :func:`pose_from_result` gives them."""
-    m = factors[1]
-    return Q.normalize(np.matmul(np.asarray(local).transpose(1, 0, 2), m.transpose(0, 2, 1)))
-
-
 def root_motion_bone(rig: Rig) -> int:
     """The bone that carries root translation: the hips, or if the hips bone is connected to its
     parent (it cannot translate), its nearest unconnected ancestor. Raises RigError if none."""
