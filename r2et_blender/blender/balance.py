@@ -39,7 +39,6 @@ from bpy_extras import anim_utils
 
 from ..core import balance_spec as spec
 from ..core import blend as blend_mod
-from ..core import rig as rig_mod
 from ..core import skeleton
 from ..core.errors import R2ETError
 from ..core.bone_names import normalize_name
