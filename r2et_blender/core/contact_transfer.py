@@ -41,7 +41,7 @@ from . import quaternion as Q
 from . import self_contacts as SC
 from . import skeleton
 
-__all__ = ["TransferReport", "ARMS", "two_bone_ik", "landing_points", "wrist_targets",
+__all__ = ["TransferReport", "ARMS", "SMOOTHING_S", "two_bone_ik", "landing_points", "wrist_targets",
            "transfer", "summary"]
 
 J = skeleton.JOINT_INDEX
@@ -50,6 +50,8 @@ ARMS: tuple[tuple[int, int, int, int], ...] = (
     (J["RightShoulder"], J["RightArm"], J["RightForeArm"], J["RightHand"]),
 )
 """(clavicle, upper arm, forearm, hand) joints of the left and right arm."""
+SMOOTHING_S = 0.1
+"""σ (seconds) of the easing of the contact weights at inference (3 frames at 30 fps)."""
 
 
 @dataclass

@@ -16,6 +16,7 @@ from ..core import harm_metrics, kinematics, metrics
 from ..core import methods as methods_mod
 from ..core.methods import Copy
 from ..core.types import Character, Motion
+from . import self_contact as self_contact_mod
 
 WINDOW = 120
 
@@ -105,10 +106,13 @@ class _Acc:
     below_floor: float = 0.0
     below_floor_copy: float = 0.0
     skate_copy: float = 0.0
+    self_contact: self_contact_mod.ContactAcc = field(default_factory=self_contact_mod.ContactAcc)
 
     def add(self, *, frames, mesh, sem, mse, lmse, jit, jit_copy, skate, seconds, contact, torso_deg=None,
-            below_floor=0.0, below_floor_copy=0.0, skate_copy=0.0):
+            below_floor=0.0, below_floor_copy=0.0, skate_copy=0.0, self_contacts=None):
         self.frames += frames
+        if self_contacts is not None:
+            self.self_contact.add(self_contacts)
         self.windows += 1
         n = len(next(iter(mesh.inside.values())))
         self.mesh_frames += n
@@ -155,6 +159,7 @@ class _Acc:
             "frames": self.frames,
             "mesh_frames": self.mesh_frames,
             "windows": self.windows,
+            "self_contact": self.self_contact.summary(),
         }
 
 
@@ -168,6 +173,9 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
     from window to window (every pair is still covered, on different motions), instead of all.
     """
     from tqdm import tqdm
+
+    from ..core import self_contacts
+    from ..r2et.inference import contact_geometry
 
     by_name = {c.name: c for c in characters}
     if pairs is None:
@@ -199,9 +207,12 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
                 posed_a, pos_a = metrics.pose_mesh(A.geo, perf_motion.rotations, perf_motion.root_positions,
                                                    A.character.offsets)
                 mesh_a = metrics.mesh_measures(A.geo, posed_a, frames)
+                geo_a = contact_geometry(A.character)
                 performances[a_name] = (perf_motion, pos_a,
-                                        {k: v <= metrics.CONTACT_CM for k, v in mesh_a.hand_distance.items()})
-            perf_motion, pos_a, touching = performances[a_name]
+                                        {k: v <= metrics.CONTACT_CM for k, v in mesh_a.hand_distance.items()},
+                                        geo_a, self_contacts.find(geo_a, perf_motion.rotations))
+            perf_motion, pos_a, touching, geo_a, found = performances[a_name]
+            geo_b = contact_geometry(B.character)
             ref = copy.retarget(perf_motion, B.character)
             pos_ref = kinematics.forward_kinematics(ref.rotations, B.character.offsets, root_position=ref.root_positions)[1]
             h = B.character.height
@@ -228,6 +239,7 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
                     seconds=dt, contact=contact, torso_deg=harm_metrics.torso_change_deg(res.rotations, ref.rotations),
                     below_floor=float(harm_metrics.below_floor_cm(posed_b[frames], floor).mean()),
                     below_floor_copy=below_copy, skate_copy=skate_copy,
+                    self_contacts=self_contact_mod.measure(geo_a, perf_motion.rotations, geo_b, res.rotations, found),
                 )
                 for g in groups:
                     acc[name].setdefault(g, _Acc()).add(**values)

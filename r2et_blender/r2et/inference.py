@@ -300,7 +300,14 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
         q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
     step_weight = None
-    if getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
+    if getattr(method, "contact_transfer", False) and geo is not None:
+        from ..core import contact_transfer, self_contacts
+
+        found = self_contacts.find(contact_geometry(motion.source) if motion.source is not None else None, q_copy,
+                                   smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
+        q_shape, transfer_report = contact_transfer.transfer(geo, q_shape, found)
+        step_weight = transfer_report.weight
+    elif getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
         from ..core.contact_step import contact_step
 
         q_shape, step_report = contact_step(geo, q_shape, source_dist)

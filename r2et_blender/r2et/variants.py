@@ -33,6 +33,9 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
      {"guard": False}),
     ("r2et_no_step", "R²ET w/o contact step",
      "full R²ET without the contact step (touching hands as the networks put them)", {"contact_step": False}),
+    ("r2et_transfer", "R²ET with contact transfer",
+     "full R²ET with the performer's self-contacts carried to the target's body (two-bone IK) instead of the "
+     "nearest-surface contact step", {"contact_transfer": True}),
     ("r2et_no_checks", "R²ET w/o checks",
      "full R²ET without the do-no-harm checks (every residual of the networks on every frame)", {"checks": False}),
 )
