@@ -7,6 +7,8 @@ arms hanging. Each contact must land, on the target, within 1.5 cm of the perfor
 point scaled."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -16,6 +18,8 @@ from r2et_blender.core import kinematics
 from r2et_blender.core import quaternion as Q
 from r2et_blender.core import self_contacts as SC
 from r2et_blender.core import skeleton
+from r2et_blender.core.types import Motion
+from r2et_blender.r2et import inference as r2et_inference
 from test_contact_guard import pose
 
 SCALE = 1.25
@@ -190,3 +194,40 @@ def test_nothing_without_a_body_or_a_contact(broad_geo, big_geo):
     assert np.array_equal(out, pose(4)) and report.frames_moved == 0
     with pytest.raises(ValueError, match="frames"):
         CT.transfer(big_geo, pose(5), far)
+
+
+class _Settings(r2et_inference.InferenceSettings):
+    name = "test"
+
+    def __init__(self, transfer: bool):
+        self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {},
+                            guard=False, contact_step=True, checks=False)
+        self.contact_transfer = transfer
+
+
+def test_retarget_carries_the_performers_contact_instead_of_the_nearest_surface_step(broad_character):
+    """Through :func:`r2et_inference.retarget`, networks that hold the target's hands hanging: with
+    the transfer on, the performer's hand on the side of its hips lands on the target's hips
+    there (in q^{γ+φ}); without a performer body nothing is carried."""
+    target = broad_character.character()
+    t = 12
+    q_perf = pose(t, right_fold=1.15)
+    motion = Motion(name="hips", rotations=q_perf, root_positions=np.tile(target.offsets[0], (t, 1)),
+                    fps=30.0, offsets=target.offsets, source=target)
+    hang = pose(1)[0].astype(np.float32)
+
+    def held(q):
+        return np.broadcast_to(hang, q.shape[:2] + hang.shape).copy()
+
+    forward = SimpleNamespace(skeleton=lambda q, g_a, g_b: held(q),
+                              shape=lambda q_sem, g_b, p_a, p_b, contact: (held(q_sem), np.ones(q_sem.shape[:3])))
+    phi = np.zeros((skeleton.NUM_JOINTS, 3))
+    geo = CF.geometry(target.offsets, target.vertices, target.weights)
+    expected, _d = nearest_point(geo, q_perf, 1)
+    carried = r2et_inference.retarget(_Settings(True), motion, target, forward, phi)
+    assert (landing_error(geo, carried.rotations, 1, expected) < 0.015).all()
+    assert np.allclose(carried.info["contact_step"][:, 1], 1.0) and (carried.info["contact_step"][:, 0] == 0).all()
+    assert (landing_error(geo, carried.info["q_sem"], 1, expected) > 0.05).all()
+    unknown = Motion(name="bvh", rotations=q_perf, root_positions=motion.root_positions, fps=30.0, offsets=target.offsets)
+    r = r2et_inference.retarget(_Settings(True), unknown, target, forward, phi)
+    assert (landing_error(geo, r.rotations, 1, expected) > 0.05).all()
