@@ -299,7 +299,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
                                               far if dist_sem is None else dist_sem, source_dist, planted)
         q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
         q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
-    step_weight = None
+    step_weight = found = None
     if getattr(method, "contact_transfer", False) and geo is not None:
         from ..core import contact_transfer, self_contacts
 
@@ -321,6 +321,10 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape, report = guard_shape(geo, q_sem, q_shape, dist_sem=ref,
                                       tolerance=method.guard_tolerance, rest=method.guard_rest)
         guard_scale = report.scale
+    if found is not None:   # carried in q^γ too (after the guard), so that every blend keeps the contacts
+        from ..core.contact_transfer import transfer
+
+        q_sem = transfer(geo, q_sem, found)[0]
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
