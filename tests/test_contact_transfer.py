@@ -208,7 +208,7 @@ class _Settings(r2et_inference.InferenceSettings):
 def test_retarget_carries_the_performers_contact_instead_of_the_nearest_surface_step(broad_character):
     """Through :func:`r2et_inference.retarget`, networks that hold the target's hands hanging: with
     the transfer on, the performer's hand on the side of its hips lands on the target's hips
-    there (in q^{γ+φ}); without a performer body nothing is carried."""
+    there (in q^γ and q^{γ+φ}); without a performer body nothing is carried."""
     target = broad_character.character()
     t = 12
     q_perf = pose(t, right_fold=1.15)
@@ -227,7 +227,9 @@ def test_retarget_carries_the_performers_contact_instead_of_the_nearest_surface_
     carried = r2et_inference.retarget(_Settings(True), motion, target, forward, phi)
     assert (landing_error(geo, carried.rotations, 1, expected) < 0.015).all()
     assert np.allclose(carried.info["contact_step"][:, 1], 1.0) and (carried.info["contact_step"][:, 0] == 0).all()
-    assert (landing_error(geo, carried.info["q_sem"], 1, expected) > 0.05).all()
+    # q^γ carries it as well, so that any balance (re-)blend of the two keeps the contact
+    assert (landing_error(geo, carried.info["q_sem"], 1, expected) < 0.015).all()
+    assert (landing_error(geo, carried.info["q_shape"], 1, expected) < 0.015).all()
     unknown = Motion(name="bvh", rotations=q_perf, root_positions=motion.root_positions, fps=30.0, offsets=target.offsets)
     r = r2et_inference.retarget(_Settings(True), unknown, target, forward, phi)
     assert (landing_error(geo, r.rotations, 1, expected) > 0.05).all()
