@@ -233,3 +233,31 @@ def test_retarget_carries_the_performers_contact_instead_of_the_nearest_surface_
     unknown = Motion(name="bvh", rotations=q_perf, root_positions=motion.root_positions, fps=30.0, offsets=target.offsets)
     r = r2et_inference.retarget(_Settings(True), unknown, target, forward, phi)
     assert (landing_error(geo, r.rotations, 1, expected) > 0.05).all()
+
+
+def test_self_contact_measures(broad_geo, big_geo):
+    """The benchmark's measures (evaluation.self_contact): the performer's own pose on its own
+    body keeps every contact where it is; arms left hanging keep none; the carried pose keeps them
+    within 1.5 cm of where they belong."""
+    from r2et_blender.evaluation.self_contact import ContactAcc, measure
+
+    q_head = reach(broad_geo, 0, surface(broad_geo, J["Head"], 0.5, np.pi / 2, out=0.03))
+    q_perf = np.concatenate([pose(T, right_fold=1.15), q_head, clap_pose(broad_geo, 0.3),
+                             reach(broad_geo, 1, surface(broad_geo, J["Spine2"], 0.5, 0.0, out=0.09))])
+    contacts = SC.find(broad_geo, q_perf, smoothing_frames=0)
+    itself = measure(broad_geo, q_perf, broad_geo, q_perf, contacts)
+    for kind in SC.TYPES:
+        assert itself[kind]["kept"] and all(itself[kind]["kept"]), kind
+        if kind != "hand_hand":
+            assert max(itself[kind]["error_cm"]) < 1.5, kind
+    hanging = measure(broad_geo, q_perf, big_geo, pose(len(q_perf)), contacts)
+    assert not any(v for kind in SC.TYPES for v in hanging[kind]["kept"])
+    carried = measure(broad_geo, q_perf, big_geo, CT.transfer(big_geo, pose(len(q_perf)), contacts)[0], contacts)
+    acc = ContactAcc()
+    acc.add(carried)
+    summary = acc.summary()
+    for kind in (*SC.TYPES, "hand_body"):
+        assert summary[kind]["kept_pct"] == 100.0 and summary[kind]["frames"] > 0, kind
+        if kind != "hand_hand":
+            assert summary[kind]["location_error_median_cm"] < 1.5, kind
+    assert summary["hand_body"]["frames"] == sum(summary[k]["frames"] for k in SC.TYPES[1:])
