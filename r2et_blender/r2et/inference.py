@@ -229,7 +229,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     the original character as they are, and its root trajectory is Copy's, from the originals.
     Order: ΔF_s on all frames → its residual smoothed → the skeleton check → ΔF_g and F_w on the
     checked q^γ → their residual and gate smoothed → the shape check → the contact step → the
-    contact guard → the blend."""
+    contact guard → the blend (with ``method.contact_transfer``: no contact step; the performer's
+    self-contacts carried onto q^γ and q^{γ+φ} after the guard, :mod:`.contact_transfer`)."""
     from ..core import contact_features as CF
     from ..core.root_motion import scaled_root_trajectory
 
@@ -300,13 +301,11 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
         q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
     step_weight = found = None
-    if getattr(method, "contact_transfer", False) and geo is not None:
+    if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below
         from ..core import contact_transfer, self_contacts
 
         found = self_contacts.find(contact_geometry(motion.source) if motion.source is not None else None, q_copy,
                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
-        q_shape, transfer_report = contact_transfer.transfer(geo, q_shape, found)
-        step_weight = transfer_report.weight
     elif getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
         from ..core.contact_step import contact_step
 
@@ -321,10 +320,11 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape, report = guard_shape(geo, q_sem, q_shape, dist_sem=ref,
                                       tolerance=method.guard_tolerance, rest=method.guard_rest)
         guard_scale = report.scale
-    if found is not None:   # carried in q^γ too (after the guard), so that every blend keeps the contacts
+    if found is not None:   # after the guard (it checks the networks only), in q^γ too: every blend keeps them
         from ..core.contact_transfer import transfer
 
-        q_sem = transfer(geo, q_sem, found)[0]
+        q_shape, transfer_report = transfer(geo, q_shape, found)
+        q_sem, step_weight = transfer(geo, q_sem, found)[0], transfer_report.weight
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
