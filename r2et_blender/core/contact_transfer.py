@@ -42,7 +42,7 @@ from . import self_contacts as SC
 from . import skeleton
 
 __all__ = ["TransferReport", "ARMS", "SMOOTHING_S", "two_bone_ik", "landing_points", "wrist_targets",
-           "transfer", "summary"]
+           "transfer", "carry", "summary"]
 
 J = skeleton.JOINT_INDEX
 ARMS: tuple[tuple[int, int, int, int], ...] = (
@@ -249,6 +249,24 @@ def transfer(geo: CF.ContactGeometry | None, q, contacts: SC.SelfContacts | None
     p_out = kinematics.forward_kinematics(out, geo.offsets, root_position=root)[1][:, list(SC.WRISTS)]
     moved[rows] = np.linalg.norm(p_out - p_in, axis=-1)
     return result, TransferReport(full, moved)
+
+
+def carry(geo: CF.ContactGeometry | None, q_sem, q_shape, contacts: SC.SelfContacts | None
+          ) -> tuple[np.ndarray, np.ndarray, TransferReport]:
+    """The contacts carried onto both poses the balance blend mixes (R²ET's q^γ and q^{γ+φ}):
+    q^{γ+φ} by :func:`transfer`, and q^γ's arm joints (clavicle to hand) moved to the carried
+    q^{γ+φ}'s by the same contact weight, so that any blend of the two lands the contact as
+    the carried pose does (two separately solved arms, blended, would miss it). Returns
+    (q^γ, q^{γ+φ}, the report of :func:`transfer`)."""
+    q_shape, report = transfer(geo, q_shape, contacts)
+    q_sem = np.array(q_sem, dtype=np.float64)
+    for arm in range(2):
+        rows = np.flatnonzero(report.weight[:, arm] > 0)
+        if len(rows):
+            joints = list(ARMS[arm])
+            q_sem[np.ix_(rows, joints)] = Q.nlerp(q_sem[np.ix_(rows, joints)], q_shape[np.ix_(rows, joints)],
+                                                  report.weight[rows, arm][:, None, None])
+    return q_sem, q_shape, report
 
 
 def summary(report: TransferReport | None) -> str:

@@ -321,10 +321,10 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
                                       tolerance=method.guard_tolerance, rest=method.guard_rest)
         guard_scale = report.scale
     if found is not None:   # after the guard (it checks the networks only), in q^γ too: every blend keeps them
-        from ..core.contact_transfer import transfer
+        from ..core.contact_transfer import carry
 
-        q_shape, transfer_report = transfer(geo, q_shape, found)
-        q_sem, step_weight = transfer(geo, q_sem, found)[0], transfer_report.weight
+        q_sem, q_shape, transfer_report = carry(geo, q_sem, q_shape, found)
+        step_weight = transfer_report.weight
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
