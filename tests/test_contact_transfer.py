@@ -47,6 +47,12 @@ def surface(geo, joint, height, angle, out=0.0):
     return p - geo.offsets[0] + n * out
 
 
+def folded(geo, frames=T):
+    from r2et_blender.evaluation.contact_set import contact_pose
+
+    return np.tile(contact_pose(geo, "folded"), (frames, 1, 1))
+
+
 def reach(geo, arm, wrist, frames=T):
     return CT.two_bone_ik(pose(frames), geo.offsets, arm, np.tile(wrist, (frames, 1)))
 
@@ -107,12 +113,13 @@ def test_a_body_contact_lands_where_the_performer_made_it(broad_geo, big_geo, ca
         q_perf = pose(T, right_fold=1.15)
     elif case == "hand_head":      # the left hand on the left side of the head
         q_perf = reach(broad_geo, 0, surface(broad_geo, J["Head"], 0.5, np.pi / 2, out=0.03))
-    else:                          # the right forearm across the chest
-        q_perf = reach(broad_geo, 1, surface(broad_geo, J["Spine2"], 0.5, 0.0, out=0.09))
+    else:                          # folded arms (the validation set's pose), the right forearm measured
+        q_perf = folded(broad_geo)
     contacts = SC.find(broad_geo, q_perf)
     assert (contacts.kind[:, arm] == SC.TYPES.index(case)).all()
-    assert (contacts.kind[:, 1 - arm] == -1).all()
-    assert np.allclose(contacts.weight[:, arm].sum(-1), 1.0) and (contacts.weight[:, 1 - arm] == 0).all()
+    other = 1 - arm
+    assert (contacts.kind[:, other] == (SC.TYPES.index(case) if case == "forearm_torso" else -1)).all()
+    assert np.allclose(contacts.weight[:, arm].sum(-1), 1.0)
     point, dist = nearest_point(broad_geo, q_perf, region)
     assert (dist < SC.BODY_TOUCH_M).all()
     expected = point * SCALE                  # the corresponding point of the scaled body
@@ -121,8 +128,11 @@ def test_a_body_contact_lands_where_the_performer_made_it(broad_geo, big_geo, ca
     out, report = CT.transfer(big_geo, q_target, contacts)
     err = landing_error(big_geo, out, region, expected)
     assert (before > 0.1).all() and (err < 0.015).all(), (before, err)
-    assert (report.weight[:, arm] == 1.0).all() and (report.weight[:, 1 - arm] == 0.0).all()
+    assert (report.weight[:, arm] == 1.0).all()
     assert (CF.region_distances(big_geo, out)[0][:, region] > -0.01).all()     # resting, not buried
+    if case == "forearm_torso":
+        return
+    assert (report.weight[:, other] == 0.0).all()
     untouched = [j for j in range(skeleton.NUM_JOINTS) if j not in CT.ARMS[arm][1:]]
     assert np.array_equal(out[:, untouched], q_target[:, untouched])
 
@@ -181,6 +191,15 @@ def test_contacts_ease_in_and_out_and_only_touching_frames_move(broad_geo, big_g
     assert still[:2].all() and np.array_equal(out[still], q_target[still])
     wrist = kinematics.forward_kinematics(out, big_geo.offsets)[1][:, J["RightHand"]]
     assert np.linalg.norm(np.diff(wrist, axis=0), axis=-1).max() < 0.1
+
+
+def test_a_hanging_forearm_on_the_body_is_no_folded_arm(broad_geo):
+    q = pose(T, left_fold=0.0)
+    q[:, J["LeftArm"]] = Q.from_axis_angle([0.0, 0.0, 1.0], -1.45)   # arm straight down, against the side
+    x, world, pos = SC.posed_points(broad_geo, q)
+    assert (SC.part_distances(broad_geo, x[:, 2], world, pos).min(axis=(-1, -2)) < SC.BODY_TOUCH_M).all()
+    contacts = SC.find(broad_geo, q)
+    assert (contacts.kind[:, 0] != SC.TYPES.index("forearm_torso")).all()
 
 
 def test_nothing_without_a_body_or_a_contact(broad_geo, big_geo):
@@ -243,7 +262,7 @@ def test_self_contact_measures(broad_geo, big_geo):
 
     q_head = reach(broad_geo, 0, surface(broad_geo, J["Head"], 0.5, np.pi / 2, out=0.03))
     q_perf = np.concatenate([pose(T, right_fold=1.15), q_head, clap_pose(broad_geo, 0.3),
-                             reach(broad_geo, 1, surface(broad_geo, J["Spine2"], 0.5, 0.0, out=0.09))])
+                             folded(broad_geo)])
     contacts = SC.find(broad_geo, q_perf, smoothing_frames=0)
     itself = measure(broad_geo, q_perf, broad_geo, q_perf, contacts)
     for kind in SC.TYPES:

@@ -8,8 +8,8 @@ Contact types (:data:`TYPES`), per frame:
   divided by the performer's height;
 - ``hand_head`` / ``hand_torso``: a hand's sample points within :data:`BODY_TOUCH_M` of the head /
   a torso part (Hips, Spine, Spine1, Spine2) hull;
-- ``forearm_torso``: a forearm's sample points within :data:`BODY_TOUCH_M` of a torso part hull
-  (folded arms).
+- ``forearm_torso``: a forearm's sample points within :data:`BODY_TOUCH_M` of a torso part hull,
+  the forearm across the body (:data:`FOREARM_ACROSS_DEG`; folded arms).
 
 Where on the body (:class:`Location`): the body part (the joint of its hull) and a
 part-normalised cylindrical coordinate in that part's T-pose frame: ``height`` in [0, 1] along
@@ -54,6 +54,12 @@ CHEST = skeleton.JOINT_INDEX["Spine2"]
 HEAD = skeleton.JOINT_INDEX["Head"]
 TORSO_JOINTS: tuple[int, ...] = tuple(skeleton.JOINT_INDEX[n] for n in ("Hips", "Spine", "Spine1", "Spine2"))
 WRISTS: tuple[int, int] = (skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"])
+ELBOWS: tuple[int, int] = (skeleton.JOINT_INDEX["LeftForeArm"], skeleton.JOINT_INDEX["RightForeArm"])
+FOREARM_ACROSS_DEG = 50.0
+"""A forearm–torso contact counts only with the forearm at least this far (degrees) from the
+chest's vertical axis: folded arms; a hanging forearm that rests on a bulky belly is no contact
+the motion means (carrying it onto a thin target bent the arms inwards and doubled the semantic
+error in the contact bench)."""
 DEFAULT_SMOOTHING_FRAMES = 3.0
 """σ (frames) of the easing of the contact weights (0.1 s at 30 fps)."""
 
@@ -248,7 +254,12 @@ def find(geo: CF.ContactGeometry | None, rotations, *, smoothing_frames: float =
         else:
             fd = np.full(t, np.inf)
             fpart, fh, fa, fc = np.zeros(t, dtype=np.int64), np.zeros(t), np.zeros(t), np.zeros(t)
-        f_touch = fd < body_touch
+        # folded arms, not a hanging forearm resting on a bulky belly: the forearm across the body
+        # (its direction at least :data:`FOREARM_ACROSS_DEG` from the chest's vertical)
+        bone = pos[:, WRISTS[arm]] - pos[:, ELBOWS[arm]]
+        up = Q.rotate(world[:, CHEST], np.array([0.0, 1.0, 0.0]))
+        cos = np.abs((bone * up).sum(-1)) / np.maximum(np.linalg.norm(bone, axis=-1), 1e-9)
+        f_touch = (fd < body_touch) & (cos < np.cos(np.radians(FOREARM_ACROSS_DEG)))
         raw[:, arm] = np.where(raw[:, arm] >= 0, raw[:, arm], np.where(f_touch, TYPES.index("forearm_torso"), -1))
         locs["forearm"].append(_held(geo.part_joints[fpart] if len(torso) else fpart, fh, fa, fc, f_touch))
     # each kind's raw (prioritised) contact, eased: 1 on its frames, fading out over ±2σ around them

@@ -62,10 +62,6 @@ def neutral_pose() -> np.ndarray:
     return pose_from_directions(both)
 
 
-def _outside(geo, q, region) -> np.ndarray:
-    return CF.region_distances(geo, q)[0][:, region]
-
-
 def _first_clear(geo, candidates: np.ndarray, regions) -> np.ndarray:
     """The first of ``candidates`` (N, 22, 4) whose ``regions`` are all at least 2 mm outside."""
     d = CF.region_distances(geo, candidates)[0][:, list(regions)].min(axis=-1)
