@@ -72,8 +72,6 @@ FOOT_HEIGHT_M = 0.05
 FOOT_SPEED_M_S = 0.6
 """... and moving slower than this (reference metres per second) is planted."""
 SPREAD_FRAMES = 3
-PLANT_MARGIN_FRAMES = 0
-"""A planted foot counts as planted this many frames before it lands and after it lifts."""
 _FEET = ((J["LeftFoot"], J["LeftToeBase"]), (J["RightFoot"], J["RightToeBase"]))
 _LEG_GROUPS = ("left_leg", "right_leg")
 
@@ -99,10 +97,6 @@ def planted_feet(positions: np.ndarray, fps: float) -> np.ndarray:
             else:
                 speed = np.zeros(1)
             out[:, k] |= low & (speed < FOOT_SPEED_M_S)
-    if PLANT_MARGIN_FRAMES > 0 and t > 1:
-        m = int(PLANT_MARGIN_FRAMES)
-        pad = np.pad(out, [(m, m), (0, 0)], mode="edge")
-        out = np.lib.stride_tricks.sliding_window_view(pad, 2 * m + 1, axis=0).any(axis=-1)
     return out
 
 
