@@ -140,9 +140,10 @@ def main() -> None:
         seconds = best_of(run, args.repeat)
         if c.semantic_inputs:  # ΔF_s's input features (forward kinematics, no products): part of the pass
             from r2et_blender.core import semantic_inputs
+            from r2et_blender.r2et.torch_inputs import semantic_inputs_torch
 
             if backend == "torch":
-                features = best_of(lambda: semantic_inputs.semantic_inputs_torch(tx[0], tx[1], tx[2]), args.repeat)
+                features = best_of(lambda: semantic_inputs_torch(tx[0], tx[1], tx[2]), args.repeat)
             else:
                 features = best_of(lambda: semantic_inputs.semantic_inputs(x[0], x[1][:, None], x[2][:, None]),
                                    args.repeat)
