@@ -32,7 +32,7 @@ import numpy as np
 from . import kinematics
 from . import quaternion as Q
 from . import skeleton, temporal
-from .semantic_inputs import semantic_matrix
+from .semantic_inputs import pairwise_distances, semantic_matrix
 
 __all__ = ["GROUPS", "SCALES", "MIN_GAIN", "GROUP_MIN_GAIN", "NEAR_BODY_M", "planted_feet", "select_skeleton_residual",
            "shape_reason", "scale_residual", "SkeletonChoice", "summary"]
@@ -129,15 +129,6 @@ class SkeletonChoice:
         return int((self.scale[:, list(GROUPS).index(group)] > 0).sum())
 
 
-def _distances(pos: np.ndarray, joints=None) -> np.ndarray:
-    """(..., J, C) distances of every joint to ``joints`` (all: (..., J, J)) of (..., J, 3)
-    positions, in their dtype (the rows of :func:`.semantic_inputs.semantic_matrix` before their
-    normalisation)."""
-    other = pos if joints is None else pos[..., list(joints), :]
-    d2 = sum((pos[..., :, None, k] - other[..., None, :, k]) ** 2 for k in range(3))
-    return np.sqrt(d2)
-
-
 class _SemanticTrials:
     """The semantic loss (:func:`.semantic_inputs.semantic_loss`: Σ_ik (d_ik / r_i − S_ik)², with
     r_i = Σ_k d_ik) of a pose on the target skeleton against the performer's semantic matrix S,
@@ -163,7 +154,7 @@ class _SemanticTrials:
         t = len(self.q)
         self.world, self.pos = kinematics.forward_kinematics(self.q, self.offsets,
                                                              root_position=np.zeros((t, 3), np.float32))
-        self.dist = _distances(self.pos)                                        # (T, J, J)
+        self.dist = pairwise_distances(self.pos)                                # (T, J, J)
 
     def loss(self) -> np.ndarray:
         """(T,) the base pose's loss."""
@@ -179,7 +170,7 @@ class _SemanticTrials:
         q = np.repeat(self.q[None], len(q_joints), axis=0)
         q[:, :, list(joints)] = q_joints
         pos = kinematics.repose_subtree(self.world, self.pos, q, self.offsets, joints)[1]
-        new = _distances(pos, moved)                                            # (S, T, J, C)
+        new = pairwise_distances(pos, moved)                                    # (S, T, J, C)
         old = self.dist[:, :, moved]                                            # (T, J, C)
         s_c = self.s_src[:, :, moved]
         # rows outside C: the sums over k ∉ C of d², d·S and S² (fixed), the new row sums

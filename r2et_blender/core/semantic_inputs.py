@@ -28,7 +28,7 @@ from . import kinematics
 from . import quaternion as Q
 from . import skeleton
 
-__all__ = ["NUM_INPUTS", "TORQUE_SCALE", "POSITION_SCALE", "descendants", "semantic_matrix",
+__all__ = ["NUM_INPUTS", "TORQUE_SCALE", "POSITION_SCALE", "descendants", "pairwise_distances", "semantic_matrix",
            "semantic_loss", "position_gradient", "semantic_inputs"]
 
 NUM_INPUTS = 6
@@ -52,15 +52,19 @@ def descendants(parents=skeleton.PARENTS) -> np.ndarray:
 _DESC = descendants()
 
 
+def pairwise_distances(pos: np.ndarray, joints=None) -> np.ndarray:
+    """(..., J, C) distances of every joint to ``joints`` (None: all, (..., J, J)) of (..., J, 3)
+    positions, in their dtype: square roots of the summed squared coordinate differences, several
+    times faster than np.linalg.norm on the do-no-harm checks' many trials."""
+    other = pos if joints is None else pos[..., list(joints), :]
+    d2 = sum((pos[..., :, None, k] - other[..., None, :, k]) ** 2 for k in range(3))
+    return np.sqrt(d2)
+
+
 def semantic_matrix(pos: np.ndarray) -> np.ndarray:
     """(..., J, J) pairwise joint distances of (..., J, 3) positions, each row divided by its sum
-    (in the positions' dtype; square roots of the summed squared coordinate differences, several
-    times faster than np.linalg.norm on the do-no-harm checks' many trials)."""
-    x, y, z = pos[..., 0], pos[..., 1], pos[..., 2]
-    dx = x[..., :, None] - x[..., None, :]
-    dy = y[..., :, None] - y[..., None, :]
-    dz = z[..., :, None] - z[..., None, :]
-    d = np.sqrt(dx * dx + dy * dy + dz * dz)
+    (in the positions' dtype)."""
+    d = pairwise_distances(pos)
     return d / np.maximum(d.sum(-1, keepdims=True), 1e-12)
 
 
