@@ -138,3 +138,23 @@ def test_the_add_on_path_never_imports_dask():
     code = ("import sys, r2et_blender, r2et_blender.cli, r2et_blender.core.methods; "
             "sys.exit(any(m.split('.')[0] in ('dask', 'distributed') for m in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
+
+
+def test_plan_keeps_a_character_on_few_workers_and_balances_them():
+    """Tasks go to workers by character in equal shares, interleaved for the submit window."""
+    from types import SimpleNamespace
+
+    from r2et_blender.library.cluster import plan
+
+    tasks = [SimpleNamespace(clip=f"c{i}", character_hash=ch) for i in range(6) for ch in ("A", "B")]
+    planned = plan(tasks, ["w0", "w1"])
+    assert sorted(id(t) for t, _ in planned) == sorted(id(t) for t in tasks)  # every task once
+    by_worker = {w: [t.character_hash for t, h in planned if h == w] for w in ("w0", "w1")}
+    assert by_worker == {"w0": ["A"] * 6, "w1": ["B"] * 6}
+    assert [h for h, _ in zip([h for _, h in planned], range(4))] == ["w0", "w1", "w0", "w1"]
+    # three characters on two workers: 9 tasks each, the middle character split between them
+    tasks3 = [SimpleNamespace(clip=f"c{i}", character_hash=ch) for i in range(6) for ch in "ABC"]
+    shares = [[t.character_hash for t, h in plan(tasks3, ["w0", "w1"]) if h == w] for w in ("w0", "w1")]
+    assert [len(s) for s in shares] == [9, 9] and set(shares[0]) == {"A", "B"} and set(shares[1]) == {"B", "C"}
+    # one worker (or none): grouped by character, no preference
+    assert [(t.character_hash, h) for t, h in plan(tasks, ["w0"])] == [("A", None)] * 6 + [("B", None)] * 6

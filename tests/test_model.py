@@ -21,7 +21,7 @@ from r2et_blender.r2et.config import PRESETS, SHAPE_JOINT_ORDER, R2ETConfig, pre
 from r2et_blender.r2et.methods import R2ETMethod  # noqa: E402
 from r2et_blender.r2et.torch_model import R2ET, blend  # noqa: E402
 from r2et_blender.r2et.torch_networks import Normalization, count_parameters  # noqa: E402
-from r2et_blender.r2et.torch_ops import qmul  # noqa: E402
+from r2et_blender.r2et import torch_quaternion as TQ  # noqa: E402
 from r2et_blender.training.discriminator import Discriminator, discriminator_features  # noqa: E402
 from r2et_blender.r2et.model_io import export_numpy, load_model, save_model  # noqa: E402
 from r2et_blender.core.types import Character, Motion  # noqa: E402
@@ -219,7 +219,7 @@ def test_residuals_composed_on_the_right():
         out = model(q, ga, gb, pa, pb)
     qa = q.double().numpy()
     right = Q.multiply(qa, dq_s)
-    assert np.allclose(qmul(q.double(), torch.tensor(dq_s)).numpy(), right, atol=1e-12)
+    assert np.allclose(TQ.multiply(q.double(), torch.tensor(dq_s)).numpy(), right, atol=1e-12)
     left = Q.multiply(dq_s, qa)
     assert np.allclose(out.q_sem.numpy(), right, atol=1e-6)
     assert not np.allclose(out.q_sem.numpy(), left, atol=1e-3)

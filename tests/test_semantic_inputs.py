@@ -12,7 +12,8 @@ from r2et_blender.core import semantic_inputs as SI
 from r2et_blender.core.skeleton import PARENTS
 from r2et_blender.core.tpose import TPOSE_DIRECTIONS
 from r2et_blender.r2et.torch_inputs import semantic_inputs_torch
-from r2et_blender.r2et.torch_ops import forward_kinematics, qmul
+from r2et_blender.r2et.torch_ops import forward_kinematics
+from r2et_blender.r2et import torch_quaternion as TQ
 from r2et_blender.training.losses import semantic_matrix
 
 torch.set_num_threads(1)
@@ -58,7 +59,7 @@ def test_torque_is_the_gradient_of_right_composed_residuals():
     zero = torch.zeros(3, 3, dtype=torch.float64)
     qt = torch.tensor(q)
     pa = forward_kinematics(qt, torch.tensor(off_a), root=zero)[1]
-    pb = forward_kinematics(qmul(qt, dq), torch.tensor(off_b), root=zero)[1]
+    pb = forward_kinematics(TQ.multiply(qt, dq), torch.tensor(off_b), root=zero)[1]
     loss = ((semantic_matrix(pb, eps=1e-24) - semantic_matrix(pa, eps=1e-24)) ** 2).sum()
     loss.backward()
     np.testing.assert_allclose(feats[..., :3], SI.TORQUE_SCALE * w.grad.numpy(), atol=1e-10)

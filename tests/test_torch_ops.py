@@ -11,6 +11,7 @@ from r2et_blender.core import body as B  # noqa: E402
 from r2et_blender.core import kinematics  # noqa: E402
 from r2et_blender.core import quaternion as Q  # noqa: E402
 from r2et_blender.r2et import torch_ops as T  # noqa: E402
+from r2et_blender.r2et import torch_quaternion as TQ  # noqa: E402
 from r2et_blender.core.skeleton import NUM_JOINTS  # noqa: E402
 
 from test_body import synthetic_body, synthetic_offsets  # noqa: E402
@@ -28,16 +29,16 @@ def test_quaternion_ops_match_numpy():
     rng = np.random.default_rng(0)
     a, b = random_quats(rng, (50,)), random_quats(rng, (50,))
     v = rng.normal(size=(50, 3))
-    np.testing.assert_allclose(T.qmul(t64(a), t64(b)).numpy(), Q.multiply(a, b), atol=1e-12)
-    np.testing.assert_allclose(T.qrot(t64(a), t64(v)).numpy(), Q.rotate(a, v), atol=1e-12)
+    np.testing.assert_allclose(TQ.multiply(t64(a), t64(b)).numpy(), Q.multiply(a, b), atol=1e-12)
+    np.testing.assert_allclose(TQ.rotate(t64(a), t64(v)).numpy(), Q.rotate(a, v), atol=1e-12)
     s = rng.uniform(0.5, 2.0, size=(50, 1))                     # non-unit: rotation without scale
-    np.testing.assert_allclose(T.qrot(t64(a * s), t64(v)).numpy(), Q.rotate(a * s, v), atol=1e-12)
-    np.testing.assert_allclose(T.qinv(t64(a * s)).numpy(), Q.inverse(a * s), atol=1e-12)
-    np.testing.assert_allclose(T.qnormalize(t64(a * s)).numpy(), a, atol=1e-12)
-    np.testing.assert_allclose(T.quat_to_matrix(t64(a * s)).numpy(), Q.to_matrix(a), atol=1e-12)
+    np.testing.assert_allclose(TQ.rotate(t64(a * s), t64(v)).numpy(), Q.rotate(a * s, v), atol=1e-12)
+    np.testing.assert_allclose(TQ.inverse(t64(a * s)).numpy(), Q.inverse(a * s), atol=1e-12)
+    np.testing.assert_allclose(TQ.normalize(t64(a * s)).numpy(), a, atol=1e-12)
+    np.testing.assert_allclose(TQ.to_matrix(t64(a * s)).numpy(), Q.to_matrix(a), atol=1e-12)
     # broadcasting: one quaternion, many vectors
-    np.testing.assert_allclose(T.qrot(t64(a[0]), t64(v)).numpy(), Q.rotate(a[0], v), atol=1e-12)
-    np.testing.assert_allclose((T.quat_to_matrix(t64(a)) @ t64(v)[..., None])[..., 0].numpy(),
+    np.testing.assert_allclose(TQ.rotate(t64(a[0]), t64(v)).numpy(), Q.rotate(a[0], v), atol=1e-12)
+    np.testing.assert_allclose((TQ.to_matrix(t64(a)) @ t64(v)[..., None])[..., 0].numpy(),
                                Q.rotate(a, v), atol=1e-12)
 
 

@@ -17,7 +17,8 @@ from r2et_blender.r2et.methods import R2ETMethod  # noqa: E402
 from r2et_blender.r2et.torch_model import R2ET  # noqa: E402
 from r2et_blender.training import losses as L  # noqa: E402
 from r2et_blender.training import synthetic  # noqa: E402
-from r2et_blender.training.config import LIMBS, StageConfig, TrainConfig, train_preset  # noqa: E402
+from r2et_blender.core.skeleton import LIMB_NAMES  # noqa: E402
+from r2et_blender.training.config import StageConfig, TrainConfig, train_preset  # noqa: E402
 from r2et_blender.training.data import Batch, BatchSampler, TrainCharacter  # noqa: E402
 from r2et_blender.training.trainer import Trainer, compute_normalization  # noqa: E402
 
@@ -71,7 +72,7 @@ def manual_batch(train_chars, q_A, char_a, char_b, samples=64) -> Batch:
     ga = torch.stack([train_chars[i].offsets for i in char_a])
     gb = torch.stack([train_chars[i].offsets for i in char_b])
     vel = torch.zeros(b, t, 4)
-    s = {c: {name: train_chars[c].sample(rng, name, samples) for name in (*LIMBS, "left_hand", "right_hand")}
+    s = {c: {name: train_chars[c].sample(rng, name, samples) for name in (*LIMB_NAMES, "left_hand", "right_hand")}
          for c in set(char_a) | set(char_b)}
     return Batch(q_A=q_A, vel_A=vel, vel_B=vel.clone(), gamma_A=ga, gamma_B=gb,
                  phi_A=torch.stack([train_chars[i].phi for i in char_a]),
@@ -286,22 +287,22 @@ def pushed_pose(tpose=None, t=4):
 
 
 def Q_mul(a, b):
-    from r2et_blender.r2et.torch_ops import qmul
+    from r2et_blender.r2et import torch_quaternion as TQ
 
-    return qmul(a, b)
+    return TQ.multiply(a, b)
 
 
 def test_repulsive_zero_in_tpose_positive_when_pushed(train_chars):
     tpose = identity((1, 3, 22))
     batch = manual_batch(train_chars, tpose, [0], [0])
     terms = L.shape_terms(FakeOut(tpose), batch, train_chars, dead_zones=(0, 0, 0, 0), route=False)
-    assert all(float(terms[f"R_{limb}"]) == 0.0 for limb in LIMBS)
+    assert all(float(terms[f"R_{limb}"]) == 0.0 for limb in LIMB_NAMES)
     q = pushed_pose().requires_grad_(True)
     batch = manual_batch(train_chars, q.detach(), [0], [0])
     terms = L.shape_terms(FakeOut(q), batch, train_chars, dead_zones=(0, 0, 0, 0), route=False)
-    for limb in LIMBS:
+    for limb in LIMB_NAMES:
         assert float(terms[f"R_{limb}"].detach()) > 0, limb
-    sum(terms[f"R_{limb}"] for limb in LIMBS).backward()
+    sum(terms[f"R_{limb}"] for limb in LIMB_NAMES).backward()
     for j in (J["LeftArm"], J["RightArm"], J["LeftUpLeg"], J["RightUpLeg"]):
         assert q.grad[0, 0, j].abs().sum() > 0
     # dead zones act per frame: frames 0-1 penetrate (R = their mean / 4 frames), 2-3 do not
@@ -310,7 +311,7 @@ def test_repulsive_zero_in_tpose_positive_when_pushed(train_chars):
                          route=False)
     assert float(half["R_left_arm"]) > 0 and float(half["R_right_arm"]) == 0.0
     big = L.shape_terms(FakeOut(q.detach()), batch, train_chars, dead_zones=(1e6,) * 4, route=False)
-    assert all(float(big[f"R_{limb}"]) == 0.0 for limb in LIMBS)
+    assert all(float(big[f"R_{limb}"]) == 0.0 for limb in LIMB_NAMES)
 
 
 def test_contact_and_attractive(train_chars):
@@ -367,20 +368,20 @@ def test_gradient_routing(train_chars):
     for k in routed:
         assert torch.allclose(routed[k], plain[k], rtol=1e-5, atol=1e-7), k
         assert float(routed[k].detach()) > 0, k
-    limb_params = {limb: list(model.shape_module.limbs[limb].parameters()) for limb in LIMBS}
+    limb_params = {limb: list(model.shape_module.limbs[limb].parameters()) for limb in LIMB_NAMES}
     gate = list(model.gate.parameters())
-    for limb in LIMBS:
+    for limb in LIMB_NAMES:
         own_routed = grads(routed[f"R_{limb}"], limb_params[limb])
         own_plain = grads(plain[f"R_{limb}"], limb_params[limb])
         assert own_routed.abs().sum() > 0
         assert torch.allclose(own_routed, own_plain, rtol=1e-4, atol=1e-7)
-        for other in LIMBS:
+        for other in LIMB_NAMES:
             if other != limb:
                 assert grads(routed[f"R_{other}"], limb_params[limb]).abs().max() == 0, (limb, other)
         assert grads(routed["attract"], limb_params[limb]).abs().max() == 0
     # the crotch weights make the plain left-leg term reach the right-leg MLP: routing removes it
     assert grads(plain["R_left_leg"], limb_params["right_leg"]).abs().sum() > 0
-    for k in [f"R_{limb}" for limb in LIMBS] + ["attract"]:
+    for k in [f"R_{limb}" for limb in LIMB_NAMES] + ["attract"]:
         g_r, g_p = grads(routed[k], gate), grads(plain[k], gate)
         assert g_p.abs().sum() > 0, k
         assert torch.allclose(g_r, 0.5 * g_p, rtol=1e-4, atol=1e-8), k
@@ -397,13 +398,13 @@ def test_stage2_objective_matches_autograd_definition(motions, train_chars):
     out = tr._forward(batch)
     routed = tr.stage2_losses(batch, out=out, route=True)
     plain = tr.stage2_losses(batch, out=out, route=False)
-    limb_params = {limb: list(tr.model.shape_module.limbs[limb].parameters()) for limb in LIMBS}
+    limb_params = {limb: list(tr.model.shape_module.limbs[limb].parameters()) for limb in LIMB_NAMES}
     gate = list(tr.model.gate.parameters())
     total = grads(routed["total"], [p for ps in limb_params.values() for p in ps] + gate)
     expect = []
-    for limb in LIMBS:
+    for limb in LIMB_NAMES:
         expect.append(grads(plain["ret"] + plain[f"R_{limb}"], limb_params[limb]))
-    shape_sum = sum(plain[f"R_{limb}"] for limb in LIMBS) + plain["attract"]
+    shape_sum = sum(plain[f"R_{limb}"] for limb in LIMB_NAMES) + plain["attract"]
     expect.append(grads(plain["ret"] + 0.5 * shape_sum, gate))
     expect = torch.cat(expect)
     assert float(plain["attract"].detach()) > 0 and expect.abs().sum() > 0
@@ -569,7 +570,7 @@ def test_attraction_routed_to_own_arm(train_chars):
     routed = L.shape_terms(out, batch, train_chars, route=True, attract_to_arms=True, **kw)
     plain = L.shape_terms(out, batch, train_chars, route=False, **kw)
     assert torch.allclose(routed["attract"], plain["attract"], rtol=1e-5, atol=1e-7)
-    limb_params = {limb: list(model.shape_module.limbs[limb].parameters()) for limb in LIMBS}
+    limb_params = {limb: list(model.shape_module.limbs[limb].parameters()) for limb in LIMB_NAMES}
     for limb in ("left_arm", "right_arm"):
         g_r, g_p = grads(routed["attract"], limb_params[limb]), grads(plain["attract"], limb_params[limb])
         assert g_p.abs().sum() > 0, limb
@@ -583,8 +584,8 @@ def test_attraction_routed_to_own_arm(train_chars):
     assert torch.allclose(g_s, 0.1 * g_p, rtol=1e-4, atol=1e-9)
     assert torch.allclose(grads(scaled["attract"], gate), 0.5 * grads(plain["attract"], gate), rtol=1e-4, atol=1e-8)
     # the repulsive terms keep their routing
-    for limb in LIMBS:
-        for other in LIMBS:
+    for limb in LIMB_NAMES:
+        for other in LIMB_NAMES:
             if other != limb:
                 assert grads(routed[f"R_{other}"], limb_params[limb]).abs().max() == 0
 
@@ -594,13 +595,13 @@ def test_smoothness_loss_zero_for_copy_and_grows_with_wobble(train_chars):
     batch = manual_batch(train_chars, q, [0, 1], [1, 0])
     assert float(L.smoothness_loss(q, q, batch.gamma_B, batch.height_B)) == 0.0
     # a constant residual adds no acceleration to a held pose...
-    from r2et_blender.r2et.torch_ops import qmul as quat_mul
+    from r2et_blender.r2et import torch_quaternion as TQ
     small = torch.tensor([0.999, 0.0447, 0.0, 0.0]).expand_as(q)
-    const = float(L.smoothness_loss(quat_mul(q, small / small.norm(dim=-1, keepdim=True)), q, batch.gamma_B, batch.height_B))
+    const = float(L.smoothness_loss(TQ.multiply(q, small / small.norm(dim=-1, keepdim=True)), q, batch.gamma_B, batch.height_B))
     # ...a residual that flips sign every frame adds a lot
     sign = torch.tensor([1.0, -1.0]).repeat(WINDOW // 2)[None, :, None, None]
     wob = torch.cat((small[..., :1], small[..., 1:] * sign), dim=-1)
-    wobbly = float(L.smoothness_loss(quat_mul(q, wob / wob.norm(dim=-1, keepdim=True)), q, batch.gamma_B, batch.height_B))
+    wobbly = float(L.smoothness_loss(TQ.multiply(q, wob / wob.norm(dim=-1, keepdim=True)), q, batch.gamma_B, batch.height_B))
     assert const < 1e-6 and wobbly > 1.0
 
 
@@ -645,7 +646,7 @@ def test_two_sided_attraction_also_pulls_sunken_hands_out(train_chars):
     one = L.shape_terms(FakeOut(q), wide, train_chars, contact=contact, route=False)
     two = L.shape_terms(FakeOut(q), wide, train_chars, contact=contact, route=False, two_sided=True)
     assert float(two["attract"]) > float(one["attract"]) > 0
-    for limb in LIMBS:  # the repulsive terms do not change
+    for limb in LIMB_NAMES:  # the repulsive terms do not change
         assert float(two[f"R_{limb}"]) == float(one[f"R_{limb}"])
 
 

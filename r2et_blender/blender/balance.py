@@ -56,7 +56,7 @@ PROP = "r2et_balance"
 BALANCE_JOINTS = spec.BALANCE_JOINTS
 
 _PART = {"Shoulder": "Shoulder", "Arm": "Upper Arm", "ForeArm": "Forearm", "UpLeg": "Thigh", "Leg": "Shin"}
-LIMBS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = tuple(
+PANEL_LIMBS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = tuple(
     (group.replace("_", " ").title(),
      tuple((skeleton.JOINTS[j], _PART[skeleton.JOINTS[j].replace("Left", "", 1).replace("Right", "", 1)])
            for j in joints))

@@ -23,7 +23,7 @@ J = S.JOINT_INDEX
 BODY_SURFACE_JOINTS = (0, 1, 2, 3, 4, 5, 14, 18)
 """Joints whose vertices form the body surface (torso, neck, head, and the shoulders, which
 close the torso at the top of the arms)."""
-LIMBS: dict[str, tuple[int, ...]] = {
+LIMB_VERTEX_SETS: dict[str, tuple[int, ...]] = {
     "left_arm": S.VERTEX_SETS["left_arm"],
     "right_arm": S.VERTEX_SETS["right_arm"],
     "left_leg": S.VERTEX_SETS["left_leg"],
@@ -121,7 +121,7 @@ class BodyGeometry:
             raise ValueError(f"inside must be 'winding' or 'ray', got {inside!r}")
         tpose = kinematics.rest_positions(offsets)
         bf = body_faces(faces, weights)
-        limbs = vertex_groups(weights, LIMBS)
+        limbs = vertex_groups(weights, LIMB_VERTEX_SETS)
         v = np.asarray(vertices)
         closed = surface_queries.closed_surface(v, bf) if inside == "ray" else None
         geo = cls(v, np.asarray(weights), tpose, bf, limbs, vertex_groups(weights, HANDS), {}, inside, closed)

@@ -43,6 +43,9 @@ LIMB_JOINTS: dict[str, tuple[int, ...]] = {
     "left_leg": (6, 7),
     "right_leg": (10, 11),
 }
+LIMB_NAMES: tuple[str, ...] = tuple(LIMB_JOINTS)
+"""The four limbs in their one order (left arm, right arm, left leg, right leg): the shape
+module's MLPs, the repulsive loss terms and the balance panel all go through them in it."""
 SHAPE_JOINTS: tuple[int, ...] = tuple(sorted(i for g in LIMB_JOINTS.values() for i in g))
 
 # Vertex sets by dominant 22-joint weight (reference §1).

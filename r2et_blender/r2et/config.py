@@ -13,6 +13,7 @@ from typing import Any, Mapping
 from ..core import skeleton
 from ..core.contact_features import NUM_FEATURES as NUM_CONTACT_FEATURES
 from ..core.contact_pull import NUM_INPUTS as NUM_PULL_INPUTS
+from ..core.config_values import config_value
 from ..core.errors import R2ETError
 
 __all__ = ["R2ETConfig", "PRESETS", "preset_config", "SKELETON_RESIDUALS", "SHAPE_JOINT_ORDER", "input_width"]
@@ -154,34 +155,8 @@ class R2ETConfig:
         kwargs: dict[str, Any] = {}
         for key, value in data.items():
             default = getattr(defaults, key)
-            kwargs[key] = _coerce(key, value, default)
+            kwargs[key] = config_value("R²ET config", key, value, default)
         return cls(**kwargs)
-
-
-def _coerce(key: str, value: Any, default: Any) -> Any:
-    bad = R2ETError(f"R²ET config field {key} has a value of the wrong type: {value!r}")
-    if isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)) or not all(
-                isinstance(v, int) and not isinstance(v, bool) for v in value):
-            raise bad
-        return tuple(int(v) for v in value)
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise bad
-        return value
-    if isinstance(default, int):
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise bad
-        return value
-    if isinstance(default, float):
-        if not isinstance(value, (int, float)) or isinstance(value, bool):
-            raise bad
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise bad
-        return value
-    raise bad  # pragma: no cover
 
 
 PRESETS: dict[str, R2ETConfig] = {

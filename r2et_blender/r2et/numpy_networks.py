@@ -47,12 +47,12 @@ __all__ = ["NumpyR2ET"]
 
 NUM_JOINTS = skeleton.NUM_JOINTS
 _LN_EPS = 1e-5  # torch.nn.LayerNorm default
-_QNORM_EPS = 1e-12  # torch_ops.qnormalize
+_QNORM_EPS = 1e-12  # torch_quaternion.normalize
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _unit(q: np.ndarray) -> np.ndarray:
-    """``q / max(|q|, 1e-12)``, as :func:`.torch_ops.qnormalize`."""
+    """``q / max(|q|, 1e-12)``, as :func:`.torch_quaternion.normalize`."""
     return Q.normalize(q, _QNORM_EPS)
 
 

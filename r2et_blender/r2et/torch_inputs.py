@@ -9,7 +9,8 @@ import torch
 
 from ..core.contact_pull import _JOINTS, _NR, _REGION_ENDS, NUM_INPUTS, PULL_SCALE
 from ..core.semantic_inputs import _DESC, POSITION_SCALE, TORQUE_SCALE
-from .torch_ops import forward_kinematics, qrot
+from .torch_ops import forward_kinematics
+from . import torch_quaternion as TQ
 
 __all__ = ["semantic_inputs_torch", "pull_inputs_torch"]
 
@@ -36,8 +37,8 @@ def semantic_inputs_torch(q, offsets_src, offsets_tgt):
         desc = torch.as_tensor(_DESC, dtype=q.dtype, device=q.device)
         torque_w = desc @ torch.cross(pos_b, grad, dim=-1) - torch.cross(pos_b, desc @ grad, dim=-1)
         conj = world * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
-        torque = qrot(conj, torque_w)
-        rel = qrot(conj[..., :1, :], pos_b)
+        torque = TQ.rotate(conj, torque_w)
+        rel = TQ.rotate(conj[..., :1, :], pos_b)
         size = offs_b[..., 1:, :].norm(dim=-1).sum(-1)[..., None, None]
         return torch.cat((TORQUE_SCALE * torque, POSITION_SCALE * rel / size), dim=-1)
 
@@ -58,6 +59,6 @@ def pull_inputs_torch(q, offsets, features):
                             dim=-1)
         conj = world[..., joints, :] * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
         size = offs[..., 1:, :].norm(dim=-1).sum(-1)[..., None, None, None]
-        jac = qrot(conj, lever) * (PULL_SCALE / size)
+        jac = TQ.rotate(conj, lever) * (PULL_SCALE / size)
         both = torch.cat((jac, jac * dist[..., None, None]), dim=-1)
         return both.reshape(*q.shape[:-2], NUM_INPUTS)

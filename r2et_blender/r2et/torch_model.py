@@ -4,7 +4,7 @@
 
 Everything follows ``shared/docs/r2et-reference.md`` §2. Conventions:
 
-- Quaternions are ``(w, x, y, z)``, Hamilton product (:func:`.torch_ops.qmul`, the twin of
+- Quaternions are ``(w, x, y, z)``, Hamilton product (:func:`.torch_quaternion.multiply`, the twin of
   :func:`..core.quaternion.multiply`); rotations are local, T-pose relative, on the 22 canonical
   joints of :mod:`..core.skeleton`.
 - Residuals are composed on the RIGHT: ``q^γ = q_A ⊗ Δq_s`` and ``q^{γ+φ} = q^γ ⊗ Δq_g``.
@@ -33,7 +33,7 @@ from ..core.contact_features import absent as _absent_contact
 from .config import R2ETConfig
 from .torch_inputs import pull_inputs_torch, semantic_inputs_torch
 from .torch_networks import BalancingGate, Normalization, ShapeAwareModule, SkeletonAwareModule, count_parameters
-from .torch_ops import qmul, qnormalize
+from . import torch_quaternion as TQ
 
 __all__ = ["R2ET", "R2ETOutput", "blend"]
 
@@ -57,7 +57,7 @@ def blend(q_sem, q_shape, w, strength: float = 0.8, joint_weights=None, joint_mo
     t = torch.where(fixed_t, weights_t.clamp(0.0, 1.0), (float(strength) * weights_t * w).clamp(0.0, 1.0))
     t = t[..., None]
     b = torch.where((q_sem * q_shape).sum(-1, keepdim=True) < 0, -q_shape, q_shape)
-    return qnormalize((1.0 - t) * q_sem + t * b)
+    return TQ.normalize((1.0 - t) * q_sem + t * b)
 
 
 @dataclass
@@ -135,10 +135,10 @@ class R2ET(nn.Module):
         raw_s = self.skeleton_module(q_tokens, g_a, g_b)
         if self.config.skeleton_residual == "identity":
             ident = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=raw_s.dtype, device=raw_s.device)
-            dq_s = qnormalize(raw_s * norm.q_std + ident)
+            dq_s = TQ.normalize(raw_s * norm.q_std + ident)
         else:
-            dq_s = qnormalize(norm.destandardize_q(raw_s))
-        return qmul(q_A, dq_s), dq_s
+            dq_s = TQ.normalize(norm.destandardize_q(raw_s))
+        return TQ.multiply(q_A, dq_s), dq_s
 
     def shape_stage(self, q_sem_d: torch.Tensor, gamma_B: torch.Tensor, phi_A: torch.Tensor,
                     phi_B: torch.Tensor, contact=None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -166,11 +166,11 @@ class R2ET(nn.Module):
             gate_in = torch.cat((gate_in, feats), dim=-1)
 
         joints = self.shape_module.joints
-        dq_limbs = qnormalize(norm.destandardize_q(self.shape_module(shape_in), joints))
+        dq_limbs = TQ.normalize(norm.destandardize_q(self.shape_module(shape_in), joints))
         dq_g = torch.zeros_like(q_sem_d)
         dq_g[..., 0] = 1.0
         dq_g = dq_g.index_copy(2, joints, dq_limbs)
-        q_shape = q_sem_d.index_copy(2, joints, qmul(q_sem_d.index_select(2, joints), dq_limbs))
+        q_shape = q_sem_d.index_copy(2, joints, TQ.multiply(q_sem_d.index_select(2, joints), dq_limbs))
         return q_shape, self.gate(gate_in), dq_g
 
     def forward(self, q_A: torch.Tensor, gamma_A: torch.Tensor, gamma_B: torch.Tensor,

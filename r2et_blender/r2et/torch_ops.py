@@ -4,7 +4,7 @@ linear blend skinning from the T-pose, and sampling of the body distance fields
 
 Conventions are those of :mod:`r2et_blender.core.quaternion` and
 :mod:`r2et_blender.core.kinematics`: quaternions ``(w, x, y, z)`` in the last axis, Hamilton
-product (``qmul(a, b)`` applies ``b`` first), active rotations of column vectors; canonical
+product (:func:`.torch_quaternion.multiply` ``(a, b)`` applies ``b`` first), active rotations of column vectors; canonical
 frame (Y-up, front +Z, left +X), metres. World rotations are T-pose relative (identity = the
 T-pose), so a joint's world rotation is also its rotation relative to the T-pose.
 
@@ -21,13 +21,9 @@ import torch
 import torch.nn.functional as F
 
 from ..core import skeleton
+from . import torch_quaternion as TQ
 
 __all__ = [
-    "qmul",
-    "qrot",
-    "qnormalize",
-    "qinv",
-    "quat_to_matrix",
     "forward_kinematics",
     "skin",
     "active_joints",
@@ -53,65 +49,6 @@ def _like(x, ref: torch.Tensor) -> torch.Tensor:
     return _tensor(x, ref.dtype, ref.device)
 
 
-# ----------------------------------------------------------------------------- quaternions
-
-
-def qmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product ``a ⊗ b`` of ``(..., 4)`` quaternions (leading dims broadcast)."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        dim=-1,
-    )
-
-
-def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate ``(..., 3)`` vectors by ``(..., 4)`` quaternions (broadcast): ``q v q⁻¹``, so a
-    non-unit ``q`` rotates without scaling (like :func:`core.quaternion.rotate`)."""
-    w = q[..., :1]
-    u = q[..., 1:]
-    uu = (u * u).sum(-1, keepdim=True)
-    n2 = (w * w + uu).clamp_min(1e-30)
-    u, v = torch.broadcast_tensors(u, v)
-    return ((w * w - uu) * v + 2 * (u * v).sum(-1, keepdim=True) * u + 2 * w * torch.cross(u, v, dim=-1)) / n2
-
-
-def qnormalize(q: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
-    """``q / |q|`` over the last axis (norms below ``eps`` divide by ``eps``)."""
-    return q / q.norm(dim=-1, keepdim=True).clamp_min(eps)
-
-
-def qinv(q: torch.Tensor) -> torch.Tensor:
-    """Multiplicative inverse ``q* / |q|²``."""
-    conj = q * q.new_tensor([1.0, -1.0, -1.0, -1.0])
-    return conj / (q * q).sum(-1, keepdim=True).clamp_min(1e-30)
-
-
-def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices ``(..., 3, 3)`` of ``(..., 4)`` quaternions (normalised internally);
-    ``quat_to_matrix(q) @ v == qrot(q, v)`` for column vectors."""
-    w, x, y, z = q.unbind(-1)
-    s = 2.0 / (w * w + x * x + y * y + z * z).clamp_min(1e-30)
-    xx, yy, zz = s * x * x, s * y * y, s * z * z
-    xy, xz, yz = s * x * y, s * x * z, s * y * z
-    wx, wy, wz = s * w * x, s * w * y, s * w * z
-    m = torch.stack(
-        (
-            1 - yy - zz, xy - wz, xz + wy,
-            xy + wz, 1 - xx - zz, yz - wx,
-            xz - wy, yz + wx, 1 - xx - yy,
-        ),
-        dim=-1,
-    )
-    return m.reshape(q.shape[:-1] + (3, 3))
-
-
 # ----------------------------------------------------------------------------- kinematics
 
 
@@ -134,8 +71,8 @@ def forward_kinematics(local: torch.Tensor, offsets: torch.Tensor, root: torch.T
     pos = [root.expand(lead + (3,))]
     for j in range(1, num):
         p = parents[j]
-        world.append(qmul(world[p], local[..., j, :]))
-        pos.append(pos[p] + qrot(world[p], offsets[..., j, :]))
+        world.append(TQ.multiply(world[p], local[..., j, :]))
+        pos.append(pos[p] + TQ.rotate(world[p], offsets[..., j, :]))
     return torch.stack(world, dim=-2), torch.stack(pos, dim=-2)
 
 
@@ -175,7 +112,7 @@ def skin(vertices_T, weights, tpose_positions, world_rot: torch.Tensor, position
         verts, w = verts[idx], w[idx]
     j = active_joints(w) if joints is None else _tensor(joints, torch.long, ref.device)
     tpose = _like(tpose_positions, ref)[j]
-    rot = quat_to_matrix(world_rot[..., j, :])                       # (..., J', 3, 3)
+    rot = TQ.to_matrix(world_rot[..., j, :])                       # (..., J', 3, 3)
     trans = positions[..., j, :] - (rot @ tpose[..., None])[..., 0]  # (..., J', 3)
     affine = torch.cat((rot.flatten(-2), trans), dim=-1)              # (..., J', 12)
     blended = w[:, j] @ affine                                       # (..., V', 12)
@@ -228,7 +165,7 @@ class FieldSampler(torch.nn.Module):
     def local_points(self, points: torch.Tensor, world_rot: torch.Tensor,
                      positions: torch.Tensor) -> torch.Tensor:
         """(P, ..., N, 3) the points in each part's T-pose frame."""
-        rot = quat_to_matrix(world_rot[..., self.joints, :])           # (..., P, 3, 3)
+        rot = TQ.to_matrix(world_rot[..., self.joints, :])           # (..., P, 3, 3)
         pj = positions[..., self.joints, :]                             # (..., P, 3)
         y = points[..., None, :, :] - pj[..., :, None, :]               # (..., P, N, 3)
         # row-vector form of R⁻¹ y = Rᵀ y is y R

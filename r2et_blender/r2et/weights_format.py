@@ -15,7 +15,6 @@ Two files carry the same weights:
 from __future__ import annotations
 
 import json
-import math
 import zipfile
 from pathlib import Path
 from typing import Any, Mapping
@@ -25,7 +24,7 @@ import numpy as np
 from ..core import skeleton
 from ..core.errors import R2ETError
 from ..core.semantic_inputs import NUM_INPUTS as NUM_SEMANTIC_INPUTS
-from .config import SKELETON_RESIDUALS, input_width
+from .config import R2ETConfig, input_width
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "NPZ_FORMAT_VERSION", "NORM_PREFIX", "NORM_KEYS", "expected_shapes",
            "read_config", "read_npz", "weights_mismatch", "check_arrays"]
@@ -42,11 +41,12 @@ NORM_KEYS = {"q_mean": (NUM_JOINTS, 4), "q_std": (NUM_JOINTS, 4), "offset_mean":
              "offset_std": (NUM_JOINTS, 3), "phi_mean": (NUM_JOINTS, 3)}
 """The data statistics every file carries, with their shapes."""
 
-# Config fields the forward pass needs (all written by R2ETConfig.to_dict()).
-_INT_FIELDS = ("q_token", "q_width", "q_heads", "q_mlp", "q_layers",
-               "skel_token", "skel_width", "skel_heads", "skel_mlp", "skel_layers")
-_TUPLE_FIELDS = ("decoder_hidden", "shape_hidden", "gate_hidden")
-_FLOAT_FIELDS = ("dropout", "shape_dropout", "gate_dropout", "strength")
+# Config fields a numpy weights file must state (the forward pass's sizes): a file without them is
+# not trusted to mean the defaults. Their types and the other fields are R2ETConfig's.
+_REQUIRED_FIELDS = ("q_token", "q_width", "q_heads", "q_mlp", "q_layers",
+                    "skel_token", "skel_width", "skel_heads", "skel_mlp", "skel_layers",
+                    "decoder_hidden", "shape_hidden", "gate_hidden",
+                    "dropout", "shape_dropout", "gate_dropout", "strength")
 
 
 def mlp_layer_indices(n_layers: int, dropout: float) -> list[int]:
@@ -96,50 +96,23 @@ def expected_shapes(cfg: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
 
 
 def read_config(name: str, raw: Any) -> dict[str, Any]:
+    """The config of a numpy weights file (``__config__``, a JSON object) as
+    :meth:`R2ETConfig.to_dict` gives it: the same schema, types and checks as the ``.pt`` loader
+    (fields written before a switch existed take the switch's default, which is the reference's
+    behaviour); the network sizes must be present. Raises one-line R2ETErrors naming ``name``."""
     try:
         data = json.loads(str(raw))
     except (TypeError, ValueError) as exc:
         raise R2ETError(f"{name} has an unreadable config (__config__ is not JSON: {exc})") from None
     if not isinstance(data, dict):
         raise R2ETError(f"{name} has an invalid config (__config__ is not a JSON object)")
-    cfg: dict[str, Any] = dict(data)
-    for key in _INT_FIELDS + _TUPLE_FIELDS + _FLOAT_FIELDS:
-        if key not in data:
-            raise R2ETError(f"{name} has an invalid config: field {key} is missing")
-        v = data[key]
-        if key in _INT_FIELDS:
-            ok = isinstance(v, int) and not isinstance(v, bool) and v >= 1
-        elif key in _TUPLE_FIELDS:
-            ok = isinstance(v, list) and all(isinstance(e, int) and not isinstance(e, bool) and e >= 1 for e in v)
-            v = tuple(v) if ok else v
-        else:
-            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-            v = float(v) if ok else v
-        if not ok:
-            raise R2ETError(f"{name} has an invalid config: field {key} = {data[key]!r}")
-        cfg[key] = v
-    residual = cfg.get("skeleton_residual", "data_mean")  # absent in files written before the field
-    if residual not in SKELETON_RESIDUALS:
-        raise R2ETError(f"{name} has an invalid config: skeleton_residual = {residual!r}")
-    cfg["skeleton_residual"] = residual
-    contact = cfg.get("contact_features", False)  # absent in files written before the field
-    if not isinstance(contact, bool):
-        raise R2ETError(f"{name} has an invalid config: contact_features = {contact!r}")
-    cfg["contact_features"] = contact
-    sem = cfg.get("semantic_inputs", False)  # absent in files written before the field
-    if not isinstance(sem, bool):
-        raise R2ETError(f"{name} has an invalid config: semantic_inputs = {sem!r}")
-    cfg["semantic_inputs"] = sem
-    pull = cfg.get("contact_pull", False)  # absent in files written before the field
-    if not isinstance(pull, bool) or (pull and not contact):
-        raise R2ETError(f"{name} has an invalid config: contact_pull = {pull!r} (it needs contact_features)")
-    cfg["contact_pull"] = pull
-    for what in ("q", "skel"):
-        heads = cfg[f"{what}_heads"]
-        if cfg[f"{what}_token"] % heads or cfg[f"{what}_width"] % heads:
-            raise R2ETError(f"{name} has an invalid config: {what}_heads={heads} must divide"
-                            f" {what}_token and {what}_width")
-    return cfg
+    missing = [key for key in _REQUIRED_FIELDS if key not in data]
+    if missing:
+        raise R2ETError(f"{name} has an invalid config: field {missing[0]} is missing")
+    try:
+        return R2ETConfig.from_dict(data).to_dict()
+    except R2ETError as exc:
+        raise R2ETError(f"{name} has an invalid config: {exc}") from None
 
 
 def read_npz(path: Path) -> dict[str, np.ndarray]:

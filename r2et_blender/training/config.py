@@ -20,13 +20,13 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from ..core.config_values import config_value
 from ..core.errors import R2ETError
 from ..r2et.config import R2ETConfig, preset_config
 
 __all__ = ["StageConfig", "LossWeights", "TrainConfig", "PRESETS", "train_preset", "CPU_STEP_SECONDS",
-           "LIMBS", "TIME_BUDGET_MINUTES", "STEP_SECONDS", "estimate_seconds"]
+           "TIME_BUDGET_MINUTES", "STEP_SECONDS", "estimate_seconds"]
 
-LIMBS: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
 """The four limbs of the shape-aware module, in the order of the dead zones."""
 
 
@@ -222,10 +222,8 @@ class TrainConfig:
                 kwargs[key] = _dataclass_from(LossWeights, value, key)
             elif key == "model":
                 kwargs[key] = R2ETConfig.from_dict(value).to_dict()
-            elif isinstance(default, tuple):
-                kwargs[key] = tuple(float(v) for v in value)
             else:
-                kwargs[key] = _scalar(key, value, default)
+                kwargs[key] = config_value("training config", key, value, default)
         cfg = cls(**kwargs)
         cfg.validate()
         return cfg
@@ -258,27 +256,6 @@ class TrainConfig:
         return TrainConfig.from_dict(data)
 
 
-def _scalar(key: str, value: Any, default: Any) -> Any:
-    bad = R2ETError(f"training config field {key} has a value of the wrong type: {value!r}")
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise bad
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
-            raise bad
-        return int(value)
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise bad
-        return value
-    raise bad
-
-
 def _dataclass_from(cls, value: Any, what: str):
     if not isinstance(value, Mapping):
         raise R2ETError(f"training config: {what} must be a mapping")
@@ -287,7 +264,7 @@ def _dataclass_from(cls, value: Any, what: str):
     if unknown:
         raise R2ETError(f"training config: {what} has unknown field(s): {', '.join(unknown)}")
     base = cls()
-    return cls(**{k: _scalar(f"{what}.{k}", v, getattr(base, k)) for k, v in value.items()})
+    return cls(**{k: config_value("training config", f"{what}.{k}", v, getattr(base, k)) for k, v in value.items()})
 
 
 STEP_SECONDS: dict[str, dict[int, dict[int, tuple[float, int]]]] = {

@@ -13,7 +13,8 @@ import torch
 
 from ..core import contact_features as CF
 from ..core import skeleton
-from ..r2et.torch_ops import forward_kinematics, quat_to_matrix
+from ..r2et.torch_ops import forward_kinematics
+from ..r2et import torch_quaternion as TQ
 
 __all__ = ["TorchContactGeometry", "region_distances", "batch_features"]
 
@@ -52,7 +53,7 @@ def region_distances(geo: TorchContactGeometry, q: torch.Tensor, offsets: torch.
         return torch.full((flat, r), float("inf")), torch.zeros(flat, r, 3)
     offs = geo.offsets if offsets is None else offsets.float()
     world, pos = forward_kinematics(q, offs, root=q.new_zeros(flat, 3))
-    rot = quat_to_matrix(world)                                                 # (L, 22, 3, 3)
+    rot = TQ.to_matrix(world)                                                 # (L, 22, 3, 3)
     trans = pos - (rot @ geo.tpose[..., None])[..., 0]
     affine = torch.cat((rot.flatten(-2), trans), dim=-1)                        # (L, 22, 12)
     blended = geo.weights @ affine                                              # (L, N, 12)

@@ -25,7 +25,7 @@ import torch
 
 from ..core import body, kinematics, skeleton
 from ..r2et.torch_ops import FieldSampler
-from .config import LIMBS
+from ..core.skeleton import LIMB_NAMES
 
 __all__ = ["MotionData", "TrainCharacter", "Batch", "BatchSampler", "load_motion_data", "load_characters",
            "character_files", "HAND_JOINTS"]
@@ -116,7 +116,7 @@ class TrainCharacter:
         self.weights = torch.as_tensor(weights)
         sets = getattr(tensors, "vertex_sets", None) or body.vertex_sets(weights)
         dom = body.dominant_joint(weights)
-        self.sets: dict[str, np.ndarray] = {k: np.asarray(sets[k], dtype=np.int64) for k in LIMBS}
+        self.sets: dict[str, np.ndarray] = {k: np.asarray(sets[k], dtype=np.int64) for k in LIMB_NAMES}
         for name, j in HAND_JOINTS.items():
             self.sets[name] = np.flatnonzero(dom == j).astype(np.int64)
         self.sampler = FieldSampler(tensors.fields)
@@ -293,7 +293,7 @@ class BatchSampler:
         samples: dict[int, dict[str, np.ndarray]] = {}
         for c in sorted(set(char_a.tolist()) | set(char_b.tolist())):
             ch = self.characters[c]
-            names = list(LIMBS) + list(HAND_JOINTS)
+            names = list(LIMB_NAMES) + list(HAND_JOINTS)
             samples[c] = {name: ch.sample(rng, name, self.vertex_samples) for name in names}
         return Batch(q_A=q, vel_A=scaled(h_a), vel_B=scaled(h_b),
                      gamma_A=gamma_a, gamma_B=gamma_b,

@@ -40,9 +40,10 @@ import torch.nn.functional as F
 
 from ..core import skeleton
 from ..r2et.torch_model import blend
-from ..r2et.torch_ops import forward_kinematics, qmul, qrot, skin
+from ..r2et.torch_ops import forward_kinematics, skin
+from ..r2et import torch_quaternion as TQ
 from ..core.tpose import TPOSE_DIRECTIONS
-from .config import LIMBS
+from ..core.skeleton import LIMB_NAMES
 from .data import HAND_JOINTS, Batch, TrainCharacter
 
 __all__ = [
@@ -202,11 +203,11 @@ def world_positions(q: torch.Tensor, offsets: torch.Tensor, velocity: torch.Tens
     zero = velocity.new_zeros(b, 1)
     yaw = torch.cat((zero, torch.cumsum(velocity[:, :-1, 3], dim=1)), dim=1)
     yq = yaw_quaternion(yaw).to(q.dtype)
-    step = qrot(yq, velocity[..., :3].to(q.dtype))
+    step = TQ.rotate(yq, velocity[..., :3].to(q.dtype))
     start = torch.zeros(b, 1, 3, dtype=q.dtype, device=q.device)
     start[..., 1] = offsets[:, None, 0, 1].to(q.dtype)
     root = start + torch.cat((torch.zeros_like(step[:, :1]), torch.cumsum(step[:, :-1], dim=1)), dim=1)
-    q_world = torch.cat((qmul(yq, q[..., 0, :])[..., None, :], q[..., 1:, :]), dim=-2)
+    q_world = torch.cat((TQ.multiply(yq, q[..., 0, :])[..., None, :], q[..., 1:, :]), dim=-2)
     return forward_kinematics(q_world, offsets[:, None].to(q.dtype), root=root)[1]
 
 
@@ -333,8 +334,8 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
     if route:
         w = _scale_grad(out.w_used, gate_factor)
         versions = []
-        for limb in LIMBS:
-            others = [j for name in LIMBS if name != limb for j in skeleton.LIMB_JOINTS[name]]
+        for limb in LIMB_NAMES:
+            others = [j for name in LIMB_NAMES if name != limb for j in skeleton.LIMB_JOINTS[name]]
             mask = torch.zeros(skeleton.NUM_JOINTS, dtype=torch.bool, device=q_sem.device)
             mask[others] = True
             qs = torch.where(mask[:, None], q_shape.detach(), q_shape)
@@ -348,12 +349,12 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
             versions.append(blend(q_sem, q_shape.detach(), w, 1.0))
         stacked = torch.stack(versions)                               # (5, B, T, 22, 4)
     else:
-        stacked = out.q[None].expand(len(LIMBS) + 1, *out.q.shape)
+        stacked = out.q[None].expand(len(LIMB_NAMES) + 1, *out.q.shape)
     offs = batch.gamma_B[None, :, None].to(stacked.dtype)
     rot, pos = forward_kinematics(stacked, offs, root=_zero_root(stacked))
     h_b = batch.height_B.to(stacked.dtype)
     zero = stacked.sum() * 0.0
-    rep = {limb: zero for limb in LIMBS}
+    rep = {limb: zero for limb in LIMB_NAMES}
     attract = zero
     hands = list(HAND_JOINTS)
     for c, idx in _groups(batch.char_B):
@@ -365,14 +366,14 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
         # each limb's vertices skinned with its own version, sampled in one call (the body parts'
         # transforms are the same in every version and do not depend on the trained modules)
         pts, counts = [], []
-        for k, limb in enumerate(LIMBS):
+        for k, limb in enumerate(LIMB_NAMES):
             verts = samples[limb]
             counts.append(len(verts))
             if len(verts):
                 pts.append(skin(ch.vertices, ch.weights, ch.tpose, rot[k, idx], pos[k, idx], vertex_indices=verts))
         if pts:
             d_all = ch.sampler.inside(torch.cat(pts, dim=-2), rot[0, idx], pos[0, idx])   # (n, T, ΣV)
-            for k, (limb, d) in enumerate(zip(LIMBS, torch.split(d_all, counts, dim=-1))):
+            for k, (limb, d) in enumerate(zip(LIMB_NAMES, torch.split(d_all, counts, dim=-1))):
                 if counts[k] == 0:
                     continue
                 per_frame = d.mean(-1) * scale / hb
@@ -384,7 +385,7 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
         counts = [len(samples[name]) if bool(m.any()) else 0 for name, m in zip(hands, masks)]
         if not sum(counts):
             continue
-        k = len(LIMBS)
+        k = len(LIMB_NAMES)
         xs = []
         for name, n in zip(hands, counts):
             if not n:
@@ -413,6 +414,6 @@ def shape_terms(out, batch: Batch, characters: Sequence[TrainCharacter], *, dead
             if n:
                 per_frame = d.mean(-1) * scale / hb * m
                 attract = attract + 0.5 * per_frame.mean(-1).sum()
-    result = {f"R_{limb}": rep[limb] / b for limb in LIMBS}
+    result = {f"R_{limb}": rep[limb] / b for limb in LIMB_NAMES}
     result["attract"] = attract / b
     return result

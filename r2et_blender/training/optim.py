@@ -14,7 +14,8 @@ import torch
 
 from ..core import skeleton as S
 from ..core.methods import Copy
-from ..r2et.torch_ops import forward_kinematics, qmul, qnormalize, skin
+from ..r2et.torch_ops import forward_kinematics, skin
+from ..r2et import torch_quaternion as TQ
 from ..core.types import Character, Motion, RetargetResult
 from ..dataset.characters import tensors_from_character
 from .data import TrainCharacter
@@ -74,7 +75,7 @@ class OptimRetarget:
         opt = torch.optim.Adam([delta], lr=self.lr)
         for _ in range(self.iterations):
             q = q_copy.clone()
-            q[:, LIMB_JOINTS] = qnormalize(qmul(q_copy[:, LIMB_JOINTS], axis_angle_quat(delta)))
+            q[:, LIMB_JOINTS] = TQ.normalize(TQ.multiply(q_copy[:, LIMB_JOINTS], axis_angle_quat(delta)))
             world, pos = forward_kinematics(q, off_b, root)
             local = pos - pos[:, :1]
             loss = self.w_sem * ((semantic_matrix(local) - sem_src) ** 2).sum((-1, -2)).mean()
@@ -95,7 +96,7 @@ class OptimRetarget:
             opt.step()
         with torch.no_grad():
             q = q_copy.clone()
-            q[:, LIMB_JOINTS] = qnormalize(qmul(q_copy[:, LIMB_JOINTS], axis_angle_quat(delta)))
+            q[:, LIMB_JOINTS] = TQ.normalize(TQ.multiply(q_copy[:, LIMB_JOINTS], axis_angle_quat(delta)))
         res.rotations = q.double().numpy()
         res.rotations /= np.linalg.norm(res.rotations, axis=-1, keepdims=True)
         res.info["iterations"] = self.iterations

@@ -44,7 +44,8 @@ from ..r2et.torch_model import R2ET, blend
 from ..r2et.torch_networks import Normalization
 from .discriminator import Discriminator
 from . import losses as L
-from .config import LIMBS, TIME_BUDGET_MINUTES, TrainConfig, estimate_seconds
+from ..core.skeleton import LIMB_NAMES
+from .config import TIME_BUDGET_MINUTES, TrainConfig, estimate_seconds
 from .data import BatchSampler, MotionData, TrainCharacter
 from .distributed import OneProcess
 
@@ -53,7 +54,7 @@ __all__ = ["Trainer", "compute_normalization", "CHECKPOINT_FORMAT", "LOG_COLUMNS
 CHECKPOINT_FORMAT = "r2et-blender-train-checkpoint"
 CHECKPOINT_VERSION = 1
 LOG_COLUMNS = ("step", "epoch", "stage", "total", "adv", "rec", "rot", "sem", "cons", "reg", "smooth",
-               *(f"R_{limb}" for limb in LIMBS), "attract", "contact_frac", "d_loss", "d_real", "d_fake",
+               *(f"R_{limb}" for limb in LIMB_NAMES), "attract", "contact_frac", "d_loss", "d_real", "d_fake",
                "d_stepped", "lr", "step_seconds", "seconds")
 DATA_LICENCE = ("Trained on the Bandai Namco Research Motion Dataset (© 2022 Bandai Namco Research Inc., "
                 "CC BY-NC 4.0): the weights are a derivative of that data and are for non-commercial use "
@@ -559,7 +560,7 @@ class Trainer:
                               arm_factor=cfg.attract_arm_factor, two_sided=cfg.attract_two_sided,
                               nearest=cfg.attract_nearest)
         terms.update(shape)
-        rep = sum(shape[f"R_{limb}"] for limb in LIMBS)
+        rep = sum(shape[f"R_{limb}"] for limb in LIMB_NAMES)
         terms["total"] = terms["ret"] + w.repulsive * rep + w.attractive * shape["attract"]
         terms["contact_frac"] = torch.stack([m.float().mean() for m in contact.values()]).mean()
         return terms

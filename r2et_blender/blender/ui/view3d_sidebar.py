@@ -135,7 +135,7 @@ class R2ET_PT_balance(bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("r2et.balance", text="Reset to Learned", icon="LOOP_BACK").preset = "learned"
         row.operator("r2et.balance", text="Re-blend", icon="FILE_REFRESH").preset = "current"
-        for limb, joints in balance.LIMBS:
+        for limb, joints in balance.PANEL_LIMBS:
             box = layout.box()
             box.label(text=limb)
             col = box.column(align=True)
