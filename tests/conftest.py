@@ -20,6 +20,15 @@ if not all(os.environ.get(name) for name in _HERMETIC_VARS):
             _path = os.path.join(_hermetic_root, _name.lower())
             os.makedirs(_path, exist_ok=True)
             os.environ[_name] = _path
+# Under pytest-xdist (scripts/test.sh runs the full suite on two workers) each worker process
+# gets its own Blender user folder and cache below them, so that two installs of the extension
+# or two cache writes never meet.
+_worker = os.environ.get("PYTEST_XDIST_WORKER")
+if _worker:
+    for _name in _HERMETIC_VARS:
+        _path = os.path.join(os.environ[_name], _worker)
+        os.makedirs(_path, exist_ok=True)
+        os.environ[_name] = _path
 os.environ["OMP_NUM_THREADS"] = "1"  # steady torch timings on few cores
 # ----------------------------------------------------------------------------------------------
 

@@ -6,11 +6,12 @@ files a user may edit, and two readers had drifted (one took ``64.0`` for an int
 one could not read the tuples it wrote)."""
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import fields
+from typing import Any, Callable, Mapping
 
 from .errors import R2ETError
 
-__all__ = ["config_value"]
+__all__ = ["config_value", "config_fields"]
 
 
 def _number(value: Any) -> bool:
@@ -44,3 +45,19 @@ def config_value(what: str, key: str, value: Any, default: Any) -> Any:
             raise bad
         return value
     raise bad
+
+
+def config_fields(cls, data: Any, what: str, readers: Mapping[str, Callable[[Any], Any]] | None = None) -> dict:
+    """The keyword arguments of dataclass ``cls`` from the mapping ``data`` (fields absent from it
+    keep their defaults): unknown fields and values of the wrong type are R2ETErrors naming
+    ``what``; a field in ``readers`` is read by its own function (a nested config)."""
+    if not isinstance(data, Mapping):
+        raise R2ETError(f"{what} must be a mapping, got {type(data).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(map(str, data)) - known)
+    if unknown:
+        raise R2ETError(f"{what} has unknown field(s): {', '.join(unknown)}")
+    readers = readers or {}
+    defaults = cls()
+    return {key: readers[key](value) if key in readers else config_value(what, key, value, getattr(defaults, key))
+            for key, value in data.items()}

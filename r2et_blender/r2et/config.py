@@ -7,13 +7,13 @@ they are part of every weights file's config (see :mod:`.weights_format`).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
 from ..core import skeleton
 from ..core.contact_features import NUM_FEATURES as NUM_CONTACT_FEATURES
 from ..core.contact_pull import NUM_INPUTS as NUM_PULL_INPUTS
-from ..core.config_values import config_value
+from ..core.config_values import config_fields
 from ..core.errors import R2ETError
 
 __all__ = ["R2ETConfig", "PRESETS", "preset_config", "SKELETON_RESIDUALS", "SHAPE_JOINT_ORDER", "input_width"]
@@ -145,18 +145,7 @@ class R2ETConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> "R2ETConfig":
         """Inverse of :meth:`to_dict`; missing fields take their defaults. Raises R2ETError on an
         unknown field or a value of the wrong type."""
-        if not isinstance(data, Mapping):
-            raise R2ETError(f"R²ET config must be a mapping, got {type(data).__name__}")
-        known = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(data) - set(known))
-        if unknown:
-            raise R2ETError(f"R²ET config has unknown field(s): {', '.join(map(str, unknown))}")
-        defaults = cls()
-        kwargs: dict[str, Any] = {}
-        for key, value in data.items():
-            default = getattr(defaults, key)
-            kwargs[key] = config_value("R²ET config", key, value, default)
-        return cls(**kwargs)
+        return cls(**config_fields(cls, data, "R²ET config"))
 
 
 PRESETS: dict[str, R2ETConfig] = {

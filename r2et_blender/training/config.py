@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..core.config_values import config_value
+from ..core.config_values import config_fields
 from ..core.errors import R2ETError
 from ..r2et.config import R2ETConfig, preset_config
 
@@ -206,24 +206,11 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "TrainConfig":
-        if not isinstance(data, Mapping):
-            raise R2ETError("training config must be a mapping")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise R2ETError(f"training config has unknown field(s): {', '.join(unknown)}")
-        base = cls()
-        kwargs: dict[str, Any] = {}
-        for key, value in data.items():
-            default = getattr(base, key)
-            if key in ("stage1", "stage2"):
-                kwargs[key] = _dataclass_from(StageConfig, value, key)
-            elif key == "weights":
-                kwargs[key] = _dataclass_from(LossWeights, value, key)
-            elif key == "model":
-                kwargs[key] = R2ETConfig.from_dict(value).to_dict()
-            else:
-                kwargs[key] = config_value("training config", key, value, default)
+        readers = {"stage1": lambda v: _section(StageConfig, v, "stage1"),
+                   "stage2": lambda v: _section(StageConfig, v, "stage2"),
+                   "weights": lambda v: _section(LossWeights, v, "weights"),
+                   "model": lambda v: R2ETConfig.from_dict(v).to_dict()}
+        kwargs = config_fields(cls, data, "training config", readers)
         cfg = cls(**kwargs)
         cfg.validate()
         return cfg
@@ -256,15 +243,8 @@ class TrainConfig:
         return TrainConfig.from_dict(data)
 
 
-def _dataclass_from(cls, value: Any, what: str):
-    if not isinstance(value, Mapping):
-        raise R2ETError(f"training config: {what} must be a mapping")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(value) - set(known))
-    if unknown:
-        raise R2ETError(f"training config: {what} has unknown field(s): {', '.join(unknown)}")
-    base = cls()
-    return cls(**{k: config_value("training config", f"{what}.{k}", v, getattr(base, k)) for k, v in value.items()})
+def _section(cls, value: Any, what: str):
+    return cls(**config_fields(cls, value, f"training config: {what}"))
 
 
 STEP_SECONDS: dict[str, dict[int, dict[int, tuple[float, int]]]] = {
