@@ -21,7 +21,7 @@ from ..dataset.characters import tensors_from_character
 from .data import TrainCharacter
 from .losses import semantic_matrix
 
-LIMB_JOINTS = torch.tensor(S.SHAPE_JOINTS)
+SHAPE_JOINT_INDEX = torch.tensor(S.SHAPE_JOINTS)
 LIMB_SETS = ("left_arm", "right_arm", "left_leg", "right_leg")
 
 
@@ -75,7 +75,7 @@ class OptimRetarget:
         opt = torch.optim.Adam([delta], lr=self.lr)
         for _ in range(self.iterations):
             q = q_copy.clone()
-            q[:, LIMB_JOINTS] = TQ.normalize(TQ.multiply(q_copy[:, LIMB_JOINTS], axis_angle_quat(delta)))
+            q[:, SHAPE_JOINT_INDEX] = TQ.normalize(TQ.multiply(q_copy[:, SHAPE_JOINT_INDEX], axis_angle_quat(delta)))
             world, pos = forward_kinematics(q, off_b, root)
             local = pos - pos[:, :1]
             loss = self.w_sem * ((semantic_matrix(local) - sem_src) ** 2).sum((-1, -2)).mean()
@@ -96,7 +96,7 @@ class OptimRetarget:
             opt.step()
         with torch.no_grad():
             q = q_copy.clone()
-            q[:, LIMB_JOINTS] = TQ.normalize(TQ.multiply(q_copy[:, LIMB_JOINTS], axis_angle_quat(delta)))
+            q[:, SHAPE_JOINT_INDEX] = TQ.normalize(TQ.multiply(q_copy[:, SHAPE_JOINT_INDEX], axis_angle_quat(delta)))
         res.rotations = q.double().numpy()
         res.rotations /= np.linalg.norm(res.rotations, axis=-1, keepdims=True)
         res.info["iterations"] = self.iterations
