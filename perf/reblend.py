@@ -9,7 +9,10 @@ through their update callback (one joint's gain: its bone's curves change; the s
 moved bone's curves change), the Re-blend button's forced rewrite of every moved curve
 (``balance.reblend_object(force=True)``), a re-blend where nothing changed, and the forced
 rewrite with animated settings (strength and two joints keyed). A slider rewrites only the
-curves whose keys change (``blender/balance_keys.py``).
+curves whose keys change (``blender/balance_keys.py``). The bpy module has no event loop, so
+the slider rows are timed twice: handles recalculated with the keys (what ``blender -b`` does),
+and as in the UI, handles deferred until the slider rests (``balance_keys.defer_without_event_loop``;
+the deferred recalculation, once after the last move, is timed on its own).
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import r2et_blender  # noqa: E402
-from r2et_blender.blender import balance, key_writer, scene_reader  # noqa: E402
+from r2et_blender.blender import balance, balance_keys, key_writer, scene_reader  # noqa: E402
 from r2et_blender.core import quaternion as Q  # noqa: E402
 from r2et_blender.core import skeleton as S  # noqa: E402
 from r2et_blender.core.blend import blend_numpy  # noqa: E402
@@ -105,6 +108,19 @@ def main() -> None:
     strength = timed(lambda: setattr(settings, "strength", float(next(values))), args.repeat)
     assert settings.status == "", settings.status
     print(line(f"slider move, strength ({n_strength} curves rewritten)", strength))
+    balance_keys.defer_without_event_loop = True
+    values = iter(np.linspace(0.0, 2.0, args.repeat))
+    joint_ui = timed(lambda: setattr(settings.LeftArm, "gain", float(next(values))), args.repeat)
+    print(line("slider move as in the UI (handles once it rests), one joint", joint_ui))
+    values = iter(np.linspace(0.1, 0.95, args.repeat))
+    strength_ui = timed(lambda: setattr(settings, "strength", float(next(values))), args.repeat)
+    assert settings.status == "", settings.status
+    print(line("slider move as in the UI (handles once it rests), strength", strength_ui))
+    values = iter(np.linspace(0.95, 0.1, args.repeat))
+    rest = timed(lambda: (setattr(settings, "strength", float(next(values))), balance_keys.flush_handles()),
+                 args.repeat)
+    print(line("  ... the strength move and the handles when it rests, together", rest))
+    balance_keys.defer_without_event_loop = False
     forced = timed(lambda: balance.reblend_object(arm, force=True), args.repeat)
     print(line("Re-blend button (reblend_object(force=True): every moved curve)", forced))
     same = timed(lambda: balance.reblend_object(arm), args.repeat)
@@ -119,7 +135,9 @@ def main() -> None:
     settings.RightForeArm.keyframe_insert("mode", frame=t // 2)
     animated = timed(lambda: balance.reblend_object(arm, force=True), args.repeat)
     print(line(f"Re-blend button with {len(balance.animated_paths(arm))} animated settings", animated))
-    for label, (times, _) in (("one-joint slider move", joint), ("strength slider move", strength)):
+    for label, (times, _) in (("one-joint slider move", joint), ("strength slider move", strength),
+                              ("one-joint slider move in the UI", joint_ui),
+                              ("strength slider move in the UI", strength_ui)):
         best = min(times)
         print(f"target <= 10 ms (wall), {label}: {'met' if best <= 0.010 else 'NOT met'} "
               f"(best {best * 1000:.1f} ms, median {statistics.median(times) * 1000:.1f} ms)")

@@ -173,6 +173,67 @@ def test_a_slider_rewrites_only_the_curves_whose_keys_change(scene, installed_ex
     _assert_keys(_curves(action), expected, cache.frames)
 
 
+def _handles(action) -> dict:
+    """Every rotation curve's left and right handles, flat float32 arrays."""
+    from bpy_extras import anim_utils
+
+    slot = next(iter(action.slots))
+    out = {}
+    for fc in anim_utils.action_get_channelbag_for_slot(action, slot).fcurves:
+        n = len(fc.keyframe_points)
+        hl, hr = np.empty(2 * n, np.float32), np.empty(2 * n, np.float32)
+        fc.keyframe_points.foreach_get("handle_left", hl)
+        fc.keyframe_points.foreach_get("handle_right", hr)
+        out[(fc.data_path, fc.array_index)] = np.concatenate([hl, hr])
+    return out
+
+
+def test_a_slider_writes_keys_at_once_and_handles_when_it_rests(scene, installed_extension, tmp_path):
+    import bpy
+
+    balance = _ext(installed_extension, "blender.balance")
+    keys_mod = _ext(installed_extension, "blender.balance_keys")
+    blend = _ext(installed_extension, "core.blend")
+    src, tgt = _pair()
+    _run(installed_extension, src, tgt)
+    action = tgt.animation_data.action
+    cache = balance.load_cache(action)
+    settings = tgt.r2et_balance
+    settings.strength = 0.6  # every moved curve now has a record
+    keys_mod.defer_without_event_loop = True  # as in the UI (no timer fires here)
+    try:
+        settings.strength = 0.4
+        assert settings.status == ""
+        # the keys are there at once ...
+        expected = _expected_keys(installed_extension, tgt, cache, blend.reblend(cache.info, 0.4, {}))
+        _assert_keys(_curves(action), expected, cache.frames)
+        pending = keys_mod.pending_handles()["Tgt"]
+        assert pending == {f"{p}|{i}" for p, i in expected}
+        stale = _handles(action)
+        # ... the handles once it rests (here: called; in Blender a timer, and before a save)
+        keys_mod.flush_handles()
+        assert keys_mod.pending_handles() == {}
+        fresh = _handles(action)
+        assert any(not np.array_equal(stale[k], fresh[k]) for k in expected)
+        for fc in anim_utils_curves(action):
+            fc.update()
+        assert all(np.array_equal(fresh[k], v) for k, v in _handles(action).items())  # the same as update()'s
+        # a save writes the handles first
+        settings.strength = 0.3
+        assert keys_mod.pending_handles()
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "rested.blend"), copy=True)
+        assert keys_mod.pending_handles() == {}
+    finally:
+        keys_mod.defer_without_event_loop = False
+        keys_mod.flush_handles()
+
+
+def anim_utils_curves(action):
+    from bpy_extras import anim_utils
+
+    return list(anim_utils.action_get_channelbag_for_slot(action, next(iter(action.slots))).fcurves)
+
+
 def test_buttons(scene, installed_extension):
     import bpy
 

@@ -383,18 +383,19 @@ def _result_action(obj):
     return action, slot, channelbag
 
 
-def reblend_object(obj, settings: Settings | None = None, *, force: bool = False) -> ReblendReport:
+def reblend_object(obj, settings: Settings | None = None, *, force: bool = False,
+                   defer_handles: bool = False) -> ReblendReport:
     """Re-blend ``obj``'s current result action with its balance settings (or ``settings``) and
     rewrite the rotation keys of the bones the blend moves: the curves whose keys change, or all
-    of them with ``force`` (:mod:`.balance_keys`). Raises R2ETError (one line), with nothing
-    changed."""
+    of them with ``force`` (:mod:`.balance_keys`; ``defer_handles``: their handles once the
+    slider rests). Raises R2ETError (one line), with nothing changed."""
     t0 = time.perf_counter()
     action, _, channelbag = _result_action(obj)
     cache = load_cache(action)
     if settings is None:
         settings = read_settings(obj, cache, channelbag)
     p = balance_keys.plan(obj, cache, channelbag, settings, balance_keys.cache_identity(action, cache))
-    keys, curves = balance_keys.write(obj, p, action[CACHE_KEY], force=force)
+    keys, curves = balance_keys.write(obj, p, action[CACHE_KEY], force=force, defer_handles=defer_handles)
     return ReblendReport(action=action.name, bones=len(cache.bones), keys=keys, frames=cache.num_frames,
                          animated=settings.animated, seconds=time.perf_counter() - t0, curves=curves)
 
@@ -444,7 +445,7 @@ def on_setting_changed(group, _context) -> None:
     if settings is None:
         return
     try:
-        reblend_object(obj)
+        reblend_object(obj, defer_handles=True)  # a slider: handles once it rests
         message = ""
     except R2ETError as exc:
         message = str(exc)

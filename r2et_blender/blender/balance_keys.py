@@ -12,6 +12,15 @@ from the record, when it has no record (the keys of the run itself, before the f
 or when it is missing or has another number of keys. With ``force`` (the panel's buttons and
 the Re-blend button) every curve is rewritten, so a hand edit of these rotation keys is
 replaced; a slider move rewrites only the curves whose blended keys change.
+
+Handles, later: ``FCurve.update()`` (sorting and recalculating every handle) costs about twice
+the ``co`` write itself. The result's keys are LINEAR on every frame, so handles do not change
+how the curves play; a slider move in the UI (``defer_handles``) writes the keys at once and
+recalculates the handles of the curves it rewrote once the slider rests
+(:data:`HANDLE_DELAY_S` after the last move, a ``bpy.app.timers`` timer) and before any save
+(:func:`flush_handles` in ``save_pre``), so the Graph Editor and a saved file always show
+handles that fit the keys. Without an event loop (``blender -b``, the bpy module) nothing is
+deferred.
 """
 from __future__ import annotations
 
@@ -21,6 +30,7 @@ from dataclasses import dataclass
 
 import bpy
 import numpy as np
+from bpy_extras import anim_utils
 
 from ..core import blend as blend_mod
 from ..core import limb_basis
@@ -33,6 +43,44 @@ CACHE_KEY = "r2et_balance_cache"
 """ID property of a result action holding the re-blend cache (:mod:`.balance`)."""
 WRITTEN_KEY = "written"
 """Entry of the balance cache group: the CRC of the keys each rewrite left (JSON)."""
+
+
+HANDLE_DELAY_S = 0.25
+"""Seconds after the last slider move at which the rewritten curves' handles are recalculated."""
+defer_without_event_loop = False
+"""Tests and ``perf/reblend.py``: defer handles also without an event loop (where no timer
+fires, so they call :func:`flush_handles` themselves)."""
+_DEFERRED: dict[str, set[str]] = {}
+"""Object name → the curves (``"data path|index"``) of its result action whose handles wait."""
+
+
+def flush_handles(*_args) -> None:
+    """Recalculate the handles of every curve a deferred write left (the timer, ``save_pre``,
+    and anyone who reads handles); curves or objects gone since are skipped."""
+    pending = dict(_DEFERRED)
+    _DEFERRED.clear()
+    for name, curves in pending.items():
+        obj = bpy.data.objects.get(name)
+        ad = getattr(obj, "animation_data", None)
+        if ad is None or ad.action is None or ad.action_slot is None:
+            continue
+        channelbag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+        for fc in channelbag.fcurves if channelbag is not None else ():
+            if f"{fc.data_path}|{fc.array_index}" in curves:
+                fc.update()
+    return None  # a timer that does not repeat
+
+
+def _defer(obj, curves: set[str]) -> None:
+    _DEFERRED.setdefault(obj.name, set()).update(curves)
+    if bpy.app.timers.is_registered(flush_handles):
+        bpy.app.timers.unregister(flush_handles)
+    bpy.app.timers.register(flush_handles, first_interval=HANDLE_DELAY_S)
+
+
+def pending_handles() -> dict[str, set[str]]:
+    """A copy of what waits for :func:`flush_handles`."""
+    return {k: set(v) for k, v in _DEFERRED.items()}
 
 
 @dataclass
@@ -143,11 +191,15 @@ def _record(group) -> dict:
     return record if isinstance(record, dict) else {}
 
 
-def write(obj, p: Plan, group, *, force: bool = False) -> tuple[int, int]:
+def write(obj, p: Plan, group, *, force: bool = False, defer_handles: bool = False) -> tuple[int, int]:
     """Rewrite the planned F-curves whose keys change (all with ``force``; existing keys in
     place, recreated when their count differs) and record what was written in ``group`` (the
-    action's balance cache). Returns (keys written, curves written)."""
+    action's balance cache). ``defer_handles`` (a UI slider; ignored without an event loop):
+    the handles of curves rewritten in place are recalculated later (module docstring).
+    Returns (keys written, curves written)."""
     record = {} if force else _record(group)
+    defer = defer_handles and (defer_without_event_loop or not bpy.app.background)
+    deferred: set[str] = set()
     keys = curves = 0
     n = p.frames
     for fc, path, index, bone, co, crc in p.writes:
@@ -157,12 +209,16 @@ def write(obj, p: Plan, group, *, force: bool = False) -> tuple[int, int]:
         if fc is None:
             fc = p.channelbag.fcurves.new(path, index=index, group_name=bone)
         points = fc.keyframe_points
-        if len(points) != n:
+        fresh = len(points) != n
+        if fresh:
             points.clear()
             points.add(n)
             points.foreach_set("interpolation", np.full(n, key_writer._LINEAR, dtype=np.int32))
         points.foreach_set("co", co)
-        fc.update()
+        if defer and not fresh:
+            deferred.add(name)
+        else:
+            fc.update()
         record[name] = crc
         keys += n
         curves += 1
@@ -170,4 +226,6 @@ def write(obj, p: Plan, group, *, force: bool = False) -> tuple[int, int]:
         group[WRITTEN_KEY] = json.dumps(record)
     if curves:
         obj.update_tag(refresh={"TIME"})
+    if deferred:
+        _defer(obj, deferred)
     return keys, curves

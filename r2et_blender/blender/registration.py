@@ -48,6 +48,16 @@ def register() -> None:
     _cli_handle = bpy.utils.register_cli_command("r2et", execute)
     if not bpy.app.timers.is_registered(_apply_preferences):
         bpy.app.timers.register(_apply_preferences, first_interval=0.0, persistent=False)
+    if _flush_handles not in bpy.app.handlers.save_pre:
+        bpy.app.handlers.save_pre.append(_flush_handles)
+
+
+@bpy.app.handlers.persistent  # kept across file loads (handlers are cleared on load otherwise)
+def _flush_handles(*args) -> None:
+    """``save_pre``: the handles a slider move left for later are written before the file is."""
+    from . import balance_keys
+
+    balance_keys.flush_handles()
 
 
 def unregister() -> None:
@@ -59,6 +69,13 @@ def unregister() -> None:
         _cli_handle = None
     if bpy.app.timers.is_registered(_apply_preferences):
         bpy.app.timers.unregister(_apply_preferences)
+    from . import balance_keys
+
+    if _flush_handles in bpy.app.handlers.save_pre:
+        bpy.app.handlers.save_pre.remove(_flush_handles)
+    if bpy.app.timers.is_registered(balance_keys.flush_handles):
+        bpy.app.timers.unregister(balance_keys.flush_handles)
+    balance_keys.flush_handles()
     properties.detach()
     for cls in reversed(_classes()):
         bpy.utils.unregister_class(cls)
