@@ -73,6 +73,16 @@ def _run(ext, src, tgt, method="r2et"):
     return pipeline.retarget_objects(src, tgt, method=method)
 
 
+def _retargeted(ext):
+    """An R²ET result on the target of :func:`_pair`: (target, its result action, the action's
+    balance cache, the target's balance settings)."""
+    balance = _ext(ext, "blender.balance")
+    src, tgt = _pair()
+    _run(ext, src, tgt)
+    action = tgt.animation_data.action
+    return tgt, action, balance.load_cache(action), tgt.r2et_balance
+
+
 def _joints_are(balance, settings, mode: str, **values) -> bool:
     """Whether every joint's balance has ``mode`` and ``values`` (e.g. ``weight=0.0``)."""
     return all(getattr(settings, j).mode == mode and all(getattr(getattr(settings, j), k) == v for k, v in values.items())
@@ -136,11 +146,7 @@ def test_a_slider_rewrites_only_the_curves_whose_keys_change(scene, installed_ex
 
     balance = _ext(installed_extension, "blender.balance")
     blend = _ext(installed_extension, "core.blend")
-    src, tgt = _pair()
-    _run(installed_extension, src, tgt)
-    action = tgt.animation_data.action
-    cache = balance.load_cache(action)
-    settings = tgt.r2et_balance
+    tgt, action, cache, settings = _retargeted(installed_extension)
     settings.LeftArm.gain = 0.5  # the first re-blend rewrites every moved curve (the run's keys have no record)
     assert settings.status == ""
     record = json.loads(action[balance.CACHE_KEY]["written"])
@@ -191,14 +197,9 @@ def _handles(action) -> dict:
 def test_a_slider_writes_keys_at_once_and_handles_when_it_rests(scene, installed_extension, tmp_path):
     import bpy
 
-    balance = _ext(installed_extension, "blender.balance")
     keys_mod = _ext(installed_extension, "blender.balance_keys")
     blend = _ext(installed_extension, "core.blend")
-    src, tgt = _pair()
-    _run(installed_extension, src, tgt)
-    action = tgt.animation_data.action
-    cache = balance.load_cache(action)
-    settings = tgt.r2et_balance
+    tgt, action, cache, settings = _retargeted(installed_extension)
     settings.strength = 0.6  # every moved curve now has a record
     keys_mod.defer_without_event_loop = True  # as in the UI (no timer fires here)
     try:
