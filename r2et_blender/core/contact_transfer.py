@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import contact_features as CF
-from . import kinematics
+from . import kinematics, limb_ik
 from . import quaternion as Q
 from . import self_contacts as SC
 from . import skeleton
@@ -71,37 +71,8 @@ def two_bone_ik(q, offsets, arm: int, wrist_target, elbow_hint=None) -> np.ndarr
     """``q`` (T, 22, 4) with arm ``arm``'s (0 left, 1 right) upper arm and forearm turned so its
     wrist reaches ``wrist_target`` (T, 3) (root at the origin), the elbow in the plane of the
     shoulder, the target and ``elbow_hint`` (T, 3; default the pose's elbow), the hand's world
-    orientation kept. A target out of reach is approached along the line to it."""
-    q = np.array(q, dtype=np.float64)
-    _, up, fore, hand = ARMS[arm]
-    world, pos = kinematics.forward_kinematics(q, offsets, root_position=np.zeros((len(q), 3)))
-    s, e, w = pos[:, up], pos[:, fore], pos[:, hand]
-    a = np.linalg.norm(e - s, axis=-1)
-    b = np.linalg.norm(w - e, axis=-1)
-    to = np.asarray(wrist_target, dtype=np.float64) - s
-    dist = np.linalg.norm(to, axis=-1)
-    u = to / np.maximum(dist, 1e-9)[:, None]
-    d = np.clip(dist, np.abs(a - b) + 1e-6, a + b - 1e-6)
-    hint = (e if elbow_hint is None else np.asarray(elbow_hint, dtype=np.float64)) - s
-    v = hint - (hint * u).sum(-1, keepdims=True) * u
-    bad = np.linalg.norm(v, axis=-1) < 1e-6
-    if bad.any():   # hint on the line: bend the elbow downwards (−Y), else forwards
-        alt = np.where(np.abs(u[:, 1:2]) > 0.9, np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0]))
-        v = np.where(bad[:, None], alt - (alt * u).sum(-1, keepdims=True) * u, v)
-    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
-    x = (a ** 2 - b ** 2 + d ** 2) / (2.0 * d)
-    r = np.sqrt(np.maximum(a ** 2 - x ** 2, 0.0))
-    e_new = s + x[:, None] * u + r[:, None] * v
-    w_new = s + d[:, None] * u
-    d1 = Q.between_vectors(e - s, e_new - s)
-    up_world = Q.multiply(d1, world[:, up])
-    d2 = Q.between_vectors(Q.rotate(d1, w - e), w_new - e_new)
-    fore_world = Q.multiply(d2, Q.multiply(d1, world[:, fore]))
-    parent = world[:, skeleton.PARENTS[up]]
-    q[:, up] = Q.normalize(Q.multiply(Q.inverse(parent), up_world))
-    q[:, fore] = Q.normalize(Q.multiply(Q.inverse(up_world), fore_world))
-    q[:, hand] = Q.normalize(Q.multiply(Q.inverse(fore_world), world[:, hand]))
-    return q
+    orientation kept (:func:`.limb_ik.two_bone_ik`)."""
+    return limb_ik.two_bone_ik(q, offsets, ARMS[arm][1:], wrist_target, elbow_hint)
 
 
 def _to_world(xt, world, pos, tpose_positions, joints) -> np.ndarray:

@@ -12,7 +12,7 @@ below the floor. Whether a correction is needed is known on each frame, so it is
   loss by more than :data:`MIN_GAIN` of the Copy's (a measured semantic reason; the torso by
   more than its :data:`GROUP_MIN_GAIN`), else it keeps Copy. Where a foot of the performer is
   planted (:func:`planted_feet`), its leg and the root keep Copy, so the foot stays where Copy
-  puts it on the floor.
+  puts it on the floor (and :mod:`.foot_plant` then holds it there, without Copy's slide).
 - **Shape residual** (q^{γ+φ} = q^γ · Δ_g), per frame and limb: an arm keeps its residual only
   where the arm is near or inside the target's body under Copy or q^γ (:data:`NEAR_BODY_M`), or
   the performer's hand touches its own body; a leg only where its foot is not planted.

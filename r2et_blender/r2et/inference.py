@@ -230,7 +230,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     Order: ΔF_s on all frames → its residual smoothed → the skeleton check → ΔF_g and F_w on the
     checked q^γ → their residual and gate smoothed → the shape check → the contact step → the
     contact guard → the blend (with ``method.contact_transfer``: no contact step; the performer's
-    self-contacts carried onto q^γ and q^{γ+φ} after the guard, :mod:`.contact_transfer`)."""
+    self-contacts carried onto q^γ and q^{γ+φ} after the guard, :mod:`.contact_transfer`) → with
+    the checks, the performer's planted feet held in place in both (:mod:`.foot_plant`)."""
     from ..core import contact_features as CF
     from ..core.root_motion import scaled_root_trajectory
 
@@ -328,6 +329,16 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
+    plant_weight = None
+    if planted is not None and getattr(method, "foot_plant", True):
+        # last: the performer's planted feet held in place, in both intermediates (every blend keeps it)
+        from ..core.foot_plant import plant_feet
+
+        root = scaled_root_trajectory(motion, character, character.height / motion.height)
+        (q_sem, q_shape), plant = plant_feet([q_sem, q_shape], character.offsets, root, planted, motion.fps,
+                                             reference=rotations)
+        rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
+        plant_weight = plant.weight
     scale = original_character.height / original_motion.height
     return RetargetResult(
         method=method.name,
@@ -340,5 +351,5 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
               "joint_weights": method.joint_weights, "joint_modes": method.joint_modes, "phi_A": phi_a,
               "phi_B": phi_b, "guard_scale": guard_scale, "contact_step": step_weight,
               "skeleton_scale": None if choice is None else choice.scale, "copy_guard_scale": copy_guard,
-              "planted": planted, **info},
+              "planted": planted, "foot_plant": plant_weight, **info},
     )
