@@ -9,15 +9,15 @@ from r2et_blender.core import kinematics, skeleton
 from r2et_blender.core import quaternion as Q
 
 J = skeleton.JOINT_INDEX
-T = 40
+T = 60
 FPS = 30.0
-PLANT = slice(5, 25)
+PLANT = slice(15, 45)
 
 
-def skating(offsets, speed=0.01, yaw=0.0, place=(0.0, 0.0, 0.0)):
+def skating(offsets, speed=0.005, yaw=0.0, place=(0.0, 0.0, 0.0)):
     """Knees bent 25°, the root gliding ``speed`` per frame forward (+Z, turned by ``yaw``):
     both toes slide with it. Returns (rotations, root positions, planted: the left foot on
-    frames 5–24)."""
+    frames 15–44)."""
     q = Q.identity((T, skeleton.NUM_JOINTS))
     for hip, knee in ((J["LeftUpLeg"], J["LeftLeg"]), (J["RightUpLeg"], J["RightLeg"])):
         q[:, hip] = Q.from_axis_angle(np.array([1.0, 0.0, 0.0]), -0.2)
@@ -62,7 +62,7 @@ def test_a_planted_toe_stays_put_at_its_height_and_nothing_else_moves(broad_char
     (out,), report = FP.plant_feet([q], offsets, root, planted, FPS)
     after = kinematics.forward_kinematics(out, offsets, root_position=root)[1]
     toe = J["LeftToeBase"]
-    assert np.ptp(before[PLANT, toe, 2]) > 0.15                        # it slid 19 cm
+    assert np.ptp(before[PLANT, toe, 2]) > 0.14                        # it slid 14.5 cm
     assert np.abs(after[PLANT, toe][:, [0, 2]] - after[PLANT, toe][:1, [0, 2]]).max() < 1e-9
     assert np.abs(after[:, :, 1] - before[:, :, 1])[:, [J["LeftFoot"], toe]].max() < 1e-9  # heights kept
     moved = np.flatnonzero(np.abs(out - q).max(axis=(1, 2)) > 0)
@@ -75,11 +75,11 @@ def test_a_planted_toe_stays_put_at_its_height_and_nothing_else_moves(broad_char
     world_out = kinematics.forward_kinematics(out, offsets, root_position=root)[0]
     assert np.allclose(np.abs((world_q[:, J["LeftFoot"]] * world_out[:, J["LeftFoot"]]).sum(-1)), 1.0)  # foot turned not
     assert np.allclose(report.weight[PLANT, 0], 1.0) and not report.weight[:, 1].any()
-    assert "left on 20, right on 0 of 40 frames" in FP.summary(report.weight)
+    assert "left on 30, right on 0 of 60 frames" in FP.summary(report.weight)
     # eased: the slide is made up around the run, half before and half after, over the ease
     speed = np.linalg.norm(np.diff(after[:, toe][:, [0, 2]], axis=0), axis=-1)
     drift = np.ptp(before[PLANT, toe, 2])
-    assert speed.max() < 0.01 + drift / 2 / ease + 1e-6
+    assert speed.max() < 0.005 + drift / 2 / ease + 1e-6
 
 
 def test_the_hold_begins_and_ends_smoothly(broad_character, monkeypatch):
@@ -92,7 +92,8 @@ def test_the_hold_begins_and_ends_smoothly(broad_character, monkeypatch):
         toes[sigma] = kinematics.forward_kinematics(out, offsets, root_position=root)[1][:, J["LeftToeBase"]][:, [0, 2]]
     accel = {k: np.linalg.norm(np.diff(v, 2, axis=0), axis=-1).max() for k, v in toes.items()}
     assert accel[FP.SMOOTH_S] < 0.6 * accel[0.0], accel
-    inner = slice(PLANT.start + 6, PLANT.stop - 6)
+    margin = int(np.ceil(4 * FP.SMOOTH_S * FPS))
+    inner = slice(PLANT.start + margin, PLANT.stop - margin)
     assert np.abs(toes[FP.SMOOTH_S][inner] - toes[0.0][inner]).max() < 1e-6   # held in the middle of the run
 
 

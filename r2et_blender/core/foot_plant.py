@@ -131,7 +131,7 @@ def plant_feet(poses, offsets, root, planted, fps: float, reference=None) -> tup
         held, w = held_positions(ref_pos[:, toe][:, [0, 2]], np.asarray(planted)[:, k], round(EASE_S * float(fps)),
                                  SMOOTH_S * float(fps))
         weight[:, k] = w
-        rows = np.flatnonzero(w > 0)
+        rows = np.flatnonzero((w > 0) | np.any(held != ref_pos[:, toe][:, [0, 2]], axis=-1))  # the rounding reaches further
         if not rows.size:
             continue
         shift[rows, k] = np.linalg.norm(held[rows] - ref_pos[rows][:, toe][:, [0, 2]], axis=-1)
