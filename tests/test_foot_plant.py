@@ -92,7 +92,7 @@ def test_the_hold_begins_and_ends_smoothly(broad_character, monkeypatch):
         toes[sigma] = kinematics.forward_kinematics(out, offsets, root_position=root)[1][:, J["LeftToeBase"]][:, [0, 2]]
     accel = {k: np.linalg.norm(np.diff(v, 2, axis=0), axis=-1).max() for k, v in toes.items()}
     assert accel[FP.SMOOTH_S] < 0.6 * accel[0.0], accel
-    margin = int(np.ceil(4 * FP.SMOOTH_S * FPS))
+    margin = int(np.ceil(3 * FP.SMOOTH_S * FPS))
     inner = slice(PLANT.start + margin, PLANT.stop - margin)
     assert np.abs(toes[FP.SMOOTH_S][inner] - toes[0.0][inner]).max() < 1e-6   # held in the middle of the run
 
