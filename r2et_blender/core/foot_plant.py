@@ -48,7 +48,7 @@ LEGS: tuple[tuple[int, int, int, int], ...] = (
 EASE_S = 0.3
 """Seconds over which a hold's offset eases in before a planted run and out after it, where no
 other run is near (a third of a walking stride)."""
-SMOOTH_S = 0.1
+SMOOTH_S = 0.15
 """σ (seconds) of a Gaussian over the offsets, which rounds the corners where a hold begins
 and ends (the toe slows into the hold instead of stopping dead)."""
 MIN_FRAMES = 2
