@@ -102,6 +102,16 @@ class _Settings(r2et_inference.InferenceSettings):
                             guard=False, contact_step=contact_step, checks=False)
 
 
+def fixed_networks(frame_pose: np.ndarray) -> SimpleNamespace:
+    """Stand-in networks for ``r2et_inference.retarget``: both modules answer ``frame_pose``
+    (22, 4) on every frame, and the gate is 1."""
+    def held(q):
+        return np.broadcast_to(frame_pose, q.shape[:2] + frame_pose.shape).copy()
+
+    return SimpleNamespace(skeleton=lambda q, g_a, g_b: held(q),
+                           shape=lambda q_sem, g_b, p_a, p_b, contact: (held(q_sem), np.ones(q_sem.shape[:3])))
+
+
 def test_retarget_steps_the_shape_result_where_the_performer_touches(broad_character):
     """Through :func:`r2et_inference.retarget`: the performer (the broad body itself) rests its
     left hand on its body; networks that hold the target's hand in front of it are corrected on
@@ -112,11 +122,7 @@ def test_retarget_steps_the_shape_result_where_the_performer_touches(broad_chara
                     fps=30.0, offsets=target.offsets, source=target)
     hover = pose(1, left_fold=HOVER)[0].astype(np.float32)
 
-    def held(q):
-        return np.broadcast_to(hover, q.shape[:2] + hover.shape).copy()
-
-    forward = SimpleNamespace(skeleton=lambda q, g_a, g_b: held(q),
-                              shape=lambda q_sem, g_b, p_a, p_b, contact: (held(q_sem), np.ones(q_sem.shape[:3])))
+    forward = fixed_networks(hover)
 
     phi = np.zeros((skeleton.NUM_JOINTS, 3))
     geo = CF.geometry(target.offsets, target.vertices, target.weights)

@@ -7,8 +7,6 @@ arms hanging. Each contact must land, on the target, within 1.5 cm of the perfor
 point scaled."""
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
@@ -21,6 +19,7 @@ from r2et_blender.core import skeleton
 from r2et_blender.core.types import Motion
 from r2et_blender.r2et import inference as r2et_inference
 from test_contact_guard import pose
+from test_contact_step import fixed_networks
 
 SCALE = 1.25
 J = skeleton.JOINT_INDEX
@@ -235,11 +234,7 @@ def test_retarget_carries_the_performers_contact_instead_of_the_nearest_surface_
                     fps=30.0, offsets=target.offsets, source=target)
     hang = pose(1)[0].astype(np.float32)
 
-    def held(q):
-        return np.broadcast_to(hang, q.shape[:2] + hang.shape).copy()
-
-    forward = SimpleNamespace(skeleton=lambda q, g_a, g_b: held(q),
-                              shape=lambda q_sem, g_b, p_a, p_b, contact: (held(q_sem), np.ones(q_sem.shape[:3])))
+    forward = fixed_networks(hang)
     phi = np.zeros((skeleton.NUM_JOINTS, 3))
     geo = CF.geometry(target.offsets, target.vertices, target.weights)
     expected, _d = nearest_point(geo, q_perf, 1)

@@ -127,6 +127,8 @@ def plant_feet(poses, offsets, root, planted, fps: float, reference=None) -> tup
     if t == 0 or planted is None:
         return outs, PlantReport(weight, shift)
     ref_pos = kinematics.forward_kinematics(ref, offsets, root_position=root)[1]
+    # once per pose: holding one leg moves neither the other leg nor the hips
+    posed = [kinematics.forward_kinematics(p, offsets, root_position=root) for p in outs]
     for k, (thigh, shin, foot, toe) in enumerate(LEGS):
         held, w = held_positions(ref_pos[:, toe][:, [0, 2]], np.asarray(planted)[:, k], round(EASE_S * float(fps)),
                                  SMOOTH_S * float(fps))
@@ -136,7 +138,7 @@ def plant_feet(poses, offsets, root, planted, fps: float, reference=None) -> tup
             continue
         shift[rows, k] = np.linalg.norm(held[rows] - ref_pos[rows][:, toe][:, [0, 2]], axis=-1)
         for i, pose in enumerate(outs):
-            world, pos = kinematics.forward_kinematics(pose[rows], offsets, root_position=root[rows])
+            world, pos = posed[i][0][rows], posed[i][1][rows]
             delta = np.zeros((len(rows), 3))
             delta[:, [0, 2]] = held[rows] - pos[:, toe][:, [0, 2]]
             ankle = pos[:, foot] + delta - root[rows]
