@@ -40,7 +40,7 @@ from . import quaternion as Q
 from . import skeleton
 
 __all__ = ["REGIONS", "REGION_JOINTS", "SOURCE_REGIONS", "NUM_FEATURES", "POINTS_PER_REGION", "HULL_POINTS",
-           "DISTANCE_SCALE", "ContactGeometry", "geometry", "farthest_points", "region_distances",
+           "DISTANCE_SCALE", "ContactGeometry", "geometry", "farthest_points", "region_distances", "point_distances",
            "features", "absent", "assemble"]
 
 REGIONS: tuple[str, ...] = ("left_hand", "right_hand", "left_forearm", "right_forearm")
@@ -175,10 +175,11 @@ def _build_geometry(offsets: np.ndarray, v: np.ndarray, w: np.ndarray) -> Contac
                            hulls)
 
 
-def region_distances(geo: ContactGeometry, rotations, regions=None) -> tuple[np.ndarray, np.ndarray]:
+def region_distances(geo: ContactGeometry, rotations, regions=None, with_points: bool = False):
     """Signed distance (metres, negative inside) of each region's nearest sample point to the
     body and the body's outward normal there (world frame), for local ``rotations`` (..., 22, 4)
-    on ``geo``'s skeleton with the root at the origin: ((..., R), (..., R, 3)). A region without
+    on ``geo``'s skeleton with the root at the origin: ((..., R), (..., R, 3)); ``with_points``:
+    also that sample point's posed position (..., R, 3), third. A region without
     samples, or a character without body parts, gives +inf and a zero normal. ``regions``: only
     the first that many of :data:`REGIONS`, or only those indices of it, in that order (the same
     values, less work: the body parts are torso and head, so a region's distance depends on its
@@ -193,19 +194,23 @@ def region_distances(geo: ContactGeometry, rotations, regions=None) -> tuple[np.
     lead = q.shape[:-2]
     r_count, k = geo.points.shape[:2]
     if geo.num_parts == 0 or not geo.point_valid.any():
-        return np.full(lead + (r_count,), np.inf), np.zeros(lead + (r_count, 3))
+        out = (np.full(lead + (r_count,), np.inf), np.zeros(lead + (r_count, 3)))
+        return out + (np.zeros(lead + (r_count, 3)),) if with_points else out
     flat = int(np.prod(lead, dtype=np.int64))
     q = q.reshape(flat, skeleton.NUM_JOINTS, 4)
     dist = np.empty((flat, r_count))
     normal = np.empty((flat, r_count, 3))
+    point = np.empty((flat, r_count, 3))
     for start in range(0, flat, _CHUNK_POSES):
         sl = slice(start, start + _CHUNK_POSES)
-        dist[sl], normal[sl] = _region_distances(geo, q[sl])
-    return dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3))
+        dist[sl], normal[sl], point[sl] = _region_distances(geo, q[sl])
+    out = (dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3)))
+    return out + (point.reshape(lead + (r_count, 3)),) if with_points else out
 
 
-def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`region_distances` of (L, 22, 4) poses: (L, R), (L, R, 3)."""
+def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`region_distances` of (L, 22, 4) poses: (L, R), (L, R, 3), and the nearest sample
+    points (L, R, 3)."""
     flat = len(q)
     r_count, k = geo.points.shape[:2]
     world, pos = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((flat, 3)))
@@ -246,7 +251,45 @@ def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, 
     n_local = np.take_along_axis(geo.normals[p_star], s.argmax(axis=-1)[..., None, None], axis=-2)[..., 0, :]
     normal = (r_part @ n_local[..., None])[..., 0]
     normal = np.where(np.isfinite(dist)[..., None], normal, 0.0)
-    return dist, normal
+    return dist, normal, x[li, n_idx]
+
+
+def point_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every sample point's signed distance to the body (metres, negative inside), the body's
+    outward normal at its nearest face, the point's posed position and that face (its part's
+    index and the face's index in the part), for local ``rotations`` (L, 22, 4) with the root at
+    the origin: ((L, R, K), (L, R, K, 3), (L, R, K, 3), (L, R, K, 2) int); invalid samples are
+    +inf with a zero normal. :func:`region_distances` keeps the nearest point of each
+    region only; the push-out (:mod:`.push_out`) needs them all."""
+    q = np.asarray(rotations, dtype=np.float64).reshape(-1, skeleton.NUM_JOINTS, 4)
+    flat = len(q)
+    r_count, k = geo.points.shape[:2]
+    if geo.num_parts == 0:
+        return (np.full((flat, r_count, k), np.inf), np.zeros((flat, r_count, k, 3)), np.zeros((flat, r_count, k, 3)),
+                np.zeros((flat, r_count, k, 2), dtype=np.int64))
+    world, pos = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((flat, 3)))
+    rot = Q.to_matrix(world)
+    trans = pos - (rot @ geo.tpose_positions[..., None])[..., 0]
+    blended = geo.point_weights.reshape(r_count * k, -1) @ np.concatenate([rot.reshape(flat, -1, 9), trans], axis=-1)
+    x = (blended[..., :9].reshape(flat, -1, 3, 3) @ geo.points.reshape(-1, 3)[..., None])[..., 0] + blended[..., 9:]
+    d = np.full((flat, r_count * k), np.inf)
+    normal = np.zeros((flat, r_count * k, 3))
+    which = np.zeros((flat, r_count * k, 2), dtype=np.int64)
+    for p, j in enumerate(geo.part_joints):
+        xt = (x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]                 # (L, N, 3)
+        sp = xt @ geo.normals[p].T + geo.plane_offsets[p]                                 # (L, N, F)
+        face = sp.argmax(axis=-1)
+        dp = np.take_along_axis(sp, face[..., None], axis=-1)[..., 0]
+        closer = dp < d
+        d = np.where(closer, dp, d)
+        n_world = geo.normals[p][face] @ np.swapaxes(rot[:, j], -1, -2)                   # (L, N, 3): R_j n
+        normal = np.where(closer[..., None], n_world, normal)
+        which = np.where(closer[..., None], np.stack([np.full_like(face, p), face], axis=-1), which)
+    valid = geo.point_valid.reshape(-1)
+    d = np.where(valid, d, np.inf)
+    normal = np.where(valid[:, None], normal, 0.0)
+    return (d.reshape(flat, r_count, k), normal.reshape(flat, r_count, k, 3), x.reshape(flat, r_count, k, 3),
+            which.reshape(flat, r_count, k, 2))
 
 
 def _scaled(dist: np.ndarray, height: float) -> np.ndarray:

@@ -15,7 +15,9 @@ below the floor. Whether a correction is needed is known on each frame, so it is
   puts it on the floor (and :mod:`.foot_plant` then holds it there, without Copy's slide).
 - **Shape residual** (q^{γ+φ} = q^γ · Δ_g), per frame and limb: an arm keeps its residual only
   where the arm is near or inside the target's body under Copy or q^γ (:data:`NEAR_BODY_M`), or
-  the performer's hand touches its own body; a leg only where its foot is not planted.
+  the performer's hand touches its own body; a leg only where its foot is not planted. With the
+  push-out (:mod:`.push_out`, the default) the arms keep none of it: the push-out takes them
+  out of the body by the least rotation instead.
 
 Every scale is eased over time (:func:`.temporal.ease_scales`) so corrections fade in and out.
 
@@ -258,13 +260,15 @@ def select_skeleton_residual(q_copy, q_sem, offsets_src, offsets_tgt, planted=No
     return q, SkeletonChoice(scale, loss_copy, trials_of.loss())
 
 
-def shape_reason(dist_copy, dist_sem, source_dist, planted, spread_frames: int = SPREAD_FRAMES) -> np.ndarray:
+def shape_reason(dist_copy, dist_sem, source_dist, planted, spread_frames: int = SPREAD_FRAMES,
+                 arms: bool = True) -> np.ndarray:
     """(T, 22) the share of the shape residual each joint keeps: for the arms' joints, 1 where the
     arm's hand or forearm lies within :data:`NEAR_BODY_M` of the body under Copy or q^γ
     (``dist_copy``, ``dist_sem``: (T, 4) region distances of :mod:`.contact_features`), or where
     the performer's hand touches its body (``source_dist`` (T, 2), None when unknown); for the
     legs' joints, 1 where the foot is not planted (``planted`` (T, 2) or None); eased over time.
-    Other joints: 1 (the shape module does not move them)."""
+    Other joints: 1 (the shape module does not move them). ``arms=False``: the arms keep none of
+    it (the push-out, :mod:`.push_out`, takes them out of the body instead)."""
     from .contact_guard import ARM_REGIONS
 
     d_copy = np.asarray(dist_copy, dtype=np.float64)
@@ -275,7 +279,7 @@ def shape_reason(dist_copy, dist_sem, source_dist, planted, spread_frames: int =
         near = (np.minimum(d_copy[:, list(regions)], d_sem[:, list(regions)]) < NEAR_BODY_M).any(axis=-1)
         if source_dist is not None:
             near |= np.asarray(source_dist, dtype=np.float64)[:, k] < TOUCH_M
-        limbs[limb] = near.astype(np.float64)
+        limbs[limb] = near.astype(np.float64) if arms else np.zeros(t)
     for k, limb in enumerate(("left_leg", "right_leg")):
         limbs[limb] = np.ones(t) if planted is None else 1.0 - np.asarray(planted, dtype=np.float64)[:, k]
     out = np.ones((t, skeleton.NUM_JOINTS))

@@ -38,18 +38,25 @@ class InferenceSettings:
     weights and modes), φ_A for motions without a performer body, the chunk size, the
     residual smoothing (seconds), whether the contact step (:mod:`.contact_step`) rests touching
     hands on the body, whether the contact guard (:mod:`.contact_guard`) checks the shape
-    correction and whether the do-no-harm checks (:mod:`.residual_checks`) run."""
+    correction, whether the do-no-harm checks (:mod:`.residual_checks`) run and whether, with
+    them, the push-out (:mod:`.push_out`) corrects the arms."""
 
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
-                       checks: bool = True) -> None:
+                       checks: bool = True, push_out: bool = True) -> None:
         from ..core.contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
+        from ..core.push_out import DEFAULT_MARGIN_M
 
         self.strength = float(strength)
         self.guard = bool(guard)
         self.contact_step = bool(contact_step)
         self.checks = bool(checks)
         """Whether the do-no-harm checks (:mod:`.residual_checks`, the Copy guard) run."""
+        self.push_out = bool(push_out)
+        """With the checks: whether the push-out (:mod:`.push_out`) takes the arms out of the body
+        in place of the shape module's arm correction."""
+        self.push_margin = DEFAULT_MARGIN_M
+        """The push-out's target distance to the body's coarse hulls (metres)."""
         self.guard_tolerance = DEFAULT_TOLERANCE_M
         """How much deeper (metres) the shape correction may take an arm than q^γ had it."""
         self.guard_rest = DEFAULT_REST_M
@@ -228,10 +235,12 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     :mod:`.canonical` (no world place, no units, no facing yaw); the result's rotations apply to
     the original character as they are, and its root trajectory is Copy's, from the originals.
     Order: ΔF_s on all frames → its residual smoothed → the skeleton check → ΔF_g and F_w on the
-    checked q^γ → their residual and gate smoothed → the shape check → the contact step → the
-    contact guard → the blend (with ``method.contact_transfer``: no contact step; the performer's
-    self-contacts carried onto q^γ and q^{γ+φ} after the guard, :mod:`.contact_transfer`) → with
-    the checks, the performer's planted feet held in place in both (:mod:`.foot_plant`)."""
+    checked q^γ → their residual and gate smoothed → the shape check (with the push-out, the arms
+    keep no shape residual) → the contact step → the contact guard (with
+    ``method.contact_transfer``: no contact step; the performer's self-contacts carried onto q^γ
+    and q^{γ+φ} after the guard, :mod:`.contact_transfer`) → with the checks and the push-out,
+    the arms of q^{γ+φ} taken out of the body (:mod:`.push_out`) → the blend → with the checks,
+    the performer's planted feet held in place in both (:mod:`.foot_plant`)."""
     from ..core import contact_features as CF
     from ..core.root_motion import scaled_root_trajectory
 
@@ -295,10 +304,12 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         known = [contact.target_distances.get(sl.start) for sl in chunks]
         dist_sem = np.concatenate(known) if known and all(d is not None for d in known) \
             else CF.region_distances(geo, q_sem)[0]
+    pushing = checks and geo is not None and bool(getattr(method, "push_out", False))
     if checks:
         far = np.full((t_all, len(CF.REGIONS)), np.inf)
         reason = residual_checks.shape_reason(far if dist_copy is None else dist_copy,
-                                              far if dist_sem is None else dist_sem, source_dist, planted)
+                                              far if dist_sem is None else dist_sem, source_dist, planted,
+                                              arms=not pushing)
         q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
         q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
     step_weight = found = None
@@ -326,6 +337,12 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
 
         q_sem, q_shape, transfer_report = carry(geo, q_sem, q_shape, found)
         step_weight = transfer_report.weight
+    push_report = None
+    if pushing:   # last of the arms' corrections: no hand or forearm left inside the body
+        from ..core import push_out as PO
+
+        q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
+                                           smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
@@ -351,5 +368,6 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
               "joint_weights": method.joint_weights, "joint_modes": method.joint_modes, "phi_A": phi_a,
               "phi_B": phi_b, "guard_scale": guard_scale, "contact_step": step_weight,
               "skeleton_scale": None if choice is None else choice.scale, "copy_guard_scale": copy_guard,
-              "planted": planted, "foot_plant": plant_weight, **info},
+              "planted": planted, "foot_plant": plant_weight,
+              "push_out": None if push_report is None else push_report.pushed, **info},
     )

@@ -36,6 +36,9 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
     ("r2et_transfer", "R²ET with contact transfer",
      "full R²ET with the performer's self-contacts carried to the target's body (two-bone IK) instead of the "
      "nearest-surface contact step", {"contact_transfer": True}),
+    ("r2et_no_push", "R²ET w/o push-out",
+     "full R²ET with the shape module's arm correction (checked, scaled down to what it needs) instead of the "
+     "push-out that takes the arms out of the body", {"push_out": False}),
     ("r2et_no_checks", "R²ET w/o checks",
      "full R²ET without the do-no-harm checks (every residual of the networks on every frame)", {"checks": False}),
 )

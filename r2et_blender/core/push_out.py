@@ -1,0 +1,163 @@
+"""The push-out: the least rotation of an arm's chain that takes its hand and forearm out of the
+target's body, on every frame where they are inside it. With the do-no-harm checks it replaces
+the shape-aware module's arm correction (``push_out=False`` on a method, or ``-m r2et_no_push``,
+keeps that correction instead).
+
+Why: the shape-aware limb networks move an arm out of a bulkier body the way they learned, often
+much farther than the arm was inside (on the validation split's bows, where the hands hang in
+front of a bulky target's belly, that cost most of the full model's semantic error; the figures
+are in ``docs/training.md``), and they learned it on one studio's motions. How deep the arm is,
+and which way is out, is known on each frame of any motion and any body; the least rotation that
+removes the depth keeps the pose's joint distances, its meaning, closest to the pose it corrects.
+It acts on q^{γ+φ} only (:func:`..r2et.inference.retarget`), so the balance sliders still go
+from the skeleton-aware pose to the corrected one.
+
+What it does, per frame and arm (the hand and forearm regions of :mod:`.contact_features`, on
+the target's coarse body hulls):
+
+- constraints d_p ≥ ``margin`` for every sample point p of the arm's two regions, d_p the
+  point's signed distance to the body (negative inside, :func:`.contact_features.point_distances`);
+- the way out of each point: across the axis of the body part it is in (away from the part's
+  joint along the plane normal to its up direction). The torso's parts are stacked along one
+  axis, so a point that leaves one part this way does not enter the next; the nearest face's
+  normal did, and swung the arm back and forth between parts;
+- a damped least-squares (Gauss–Newton) step on the arm's chain (clavicle, upper arm, forearm:
+  :data:`.skeleton.LIMB_JOINTS`): Δθ = (Jᵀ J + λ I)⁻¹ Jᵀ e, with e_p = ``margin`` − d_p for the
+  violated constraints (0 for the others) and J_p the derivative of the point's displacement
+  along its way out with respect to a residual rotation vector of each joint
+  (:func:`.contact_pull.distance_jacobian`), each joint's angle capped at ``max_angle``; up to
+  ``iterations`` times, the distances measured anew, until no point is more than ``tolerance``
+  short of the margin (all points, not each region's deepest: the deepest changes as the arm
+  turns);
+- the rotation the push added is smoothed over time (σ = ``smoothing_frames``) so that an arm
+  eases out of the body and back.
+
+Where the performer's hand touches its body the contact step (:mod:`.contact_step`) has already
+put the target's hand on the body's surface; the push then only keeps it from sinking deeper
+than the margin.
+
+Frames and units: local rotations (T, 22, 4) (w, x, y, z) of the canonical skeleton (Y up), root
+at the origin; distances in reference metres of the body-normalised form (:mod:`.canonical`),
+so the result does not depend on the character's place, facing or units. numpy only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import contact_features as CF
+from . import kinematics
+from . import quaternion as Q
+from . import skeleton, temporal
+from .contact_pull import distance_jacobian
+
+__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "SMOOTHING_S", "push_out", "summary"]
+
+ARMS: tuple[tuple[str, tuple[int, int]], ...] = (
+    ("left_arm", (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm"))),
+    ("right_arm", (CF.REGIONS.index("right_hand"), CF.REGIONS.index("right_forearm"))),
+)
+"""Each arm's limb (of :data:`.skeleton.LIMB_JOINTS`) and its two regions of :data:`.contact_features.REGIONS`."""
+DEFAULT_MARGIN_M = 0.005
+"""How far outside the coarse hulls (reference metres) the push takes a region: a little, so that
+the smoothing over time and the blend with q^γ leave it near the surface rather than inside."""
+SMOOTHING_S = 0.1
+"""σ (seconds) of the Gaussian that eases the push over time (:func:`push_out` takes frames)."""
+DEFAULT_SMOOTHING_FRAMES = 1.5
+
+
+@dataclass
+class PushReport:
+    """What the push-out did: ``pushed`` (T, 2) bool, the frames where it moved the left and
+    right arm; ``depth_m`` (T, 2) how deep (metres) the arm's deeper region was before it."""
+
+    pushed: np.ndarray
+    depth_m: np.ndarray
+
+    @property
+    def frames_pushed(self) -> int:
+        return int(self.pushed.any(axis=-1).sum())
+
+
+def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = DEFAULT_MARGIN_M,
+             iterations: int = 20, damping: float = 1e-3, max_angle: float = 0.3, tolerance: float = 0.002,
+             smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES) -> tuple[np.ndarray, PushReport]:
+    """``q`` (T, 22, 4) with each arm whose hand or forearm lies inside the target's body rotated
+    out of it by the least rotation of its chain (module docstring). ``geo``: the target's contact
+    geometry (None: unchanged); ``active`` (T, 2) bool: the frames and arms the push may move
+    (None: all). Returns (rotations, report); the input is not modified."""
+    q = np.array(q, dtype=np.float64)
+    t = q.shape[0]
+    none = PushReport(np.zeros((t, 2), dtype=bool), np.zeros((t, 2)))
+    if geo is None or t == 0 or geo.num_parts == 0:
+        return q, none
+    allowed = np.ones((t, 2), dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    dist = CF.region_distances(geo, q)[0]
+    inside = np.stack([np.minimum(dist[:, a], dist[:, b]) for _, (a, b) in ARMS], axis=-1)
+    inside = np.where(np.isfinite(inside), inside, np.inf)
+    need = allowed & (inside < margin)
+    depth = np.where(need, np.maximum(-inside, 0.0), 0.0)
+    rows = np.flatnonzero(need.any(axis=-1))
+    if not len(rows):
+        return q, none
+    before = q[rows].copy()
+    cur = before.copy()
+    zero = np.zeros((len(rows), 3))
+    up = np.array([0.0, 1.0, 0.0])
+    open_ = np.ones(len(rows), dtype=bool)
+    for _ in range(max(0, int(iterations))):
+        sub = np.flatnonzero(open_)          # the frames with a region still inside
+        if not len(sub):
+            break
+        c = cur[sub]
+        d, _normal, point, which = CF.point_distances(geo, c)                           # (S, R, K), …
+        world, pos = kinematics.forward_kinematics(c, geo.offsets, root_position=zero[sub])
+        li = np.arange(len(sub))[:, None]
+        still = np.zeros(len(sub), dtype=bool)
+        for k, (limb, regions) in enumerate(ARMS):
+            joints = list(skeleton.LIMB_JOINTS[limb])
+            dr = d[:, list(regions)].reshape(len(sub), -1)                                # (S, 2K)
+            err = np.where(need[rows[sub], k, None] & np.isfinite(dr) & (dr < margin), margin - dr, 0.0)
+            bad = (err > tolerance).any(axis=-1)
+            still |= bad
+            if not bad.any():
+                continue
+            pts = point[:, list(regions)].reshape(len(sub), -1, 3)                          # (S, 2K, 3)
+            pj = geo.part_joints[which[:, list(regions), :, 0].reshape(len(sub), -1)]      # (S, 2K) each point's part joint
+            # the way out: away from the part's own axis (its joint's up direction), across it;
+            # the same for every part of the torso, so a point leaving one part does not enter
+            # the next (following the nearest face's normal did, and swung the arm back and forth)
+            axis = Q.rotate(world[li, pj], up)                                             # (S, 2K, 3)
+            r = pts - pos[li, pj]
+            across = r - (r * axis).sum(-1, keepdims=True) * axis
+            out_dir = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
+            jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)  # (S, 2K, 3, 3)
+            jac = jac.reshape(len(sub), pts.shape[1], -1) * (err != 0)[..., None]         # (S, 2K, 9)
+            jt = np.swapaxes(jac, -1, -2)
+            step = np.linalg.solve(jt @ jac + damping * np.eye(jac.shape[-1]), (jt @ err[..., None]))[..., 0]
+            step = step.reshape(len(sub), len(joints), 3) * bad[:, None, None]
+            ang = np.minimum(np.linalg.norm(step, axis=-1), max_angle)
+            c[:, joints] = Q.normalize(Q.multiply(c[:, joints], Q.from_axis_angle(step, ang)))
+        cur[sub] = c
+        open_[sub] = still
+    added = np.tile(Q.identity((1, skeleton.NUM_JOINTS)), (t, 1, 1))
+    added[rows] = Q.standardize(Q.multiply(Q.inverse(before), cur))
+    if smoothing_frames > 0 and t > 2:
+        added = temporal.smooth_rotations(added, smoothing_frames)
+    out = q.copy()
+    arms = [j for limb, _ in ARMS for j in skeleton.LIMB_JOINTS[limb]]
+    out[:, arms] = Q.normalize(Q.multiply(q[:, arms], added[:, arms]))
+    return out, PushReport(need, depth)
+
+
+def summary(pushed) -> str:
+    """One line for the user about a result's ``push_out`` frames (T, 2) bool: on how many frames
+    each arm was taken out of the body; empty when it did nothing (or did not run)."""
+    if pushed is None:
+        return ""
+    pushed = np.asarray(pushed)
+    names = ("left arm", "right arm")
+    parts = [f"{names[k]} on {int(pushed[:, k].sum())} of {len(pushed)} frames"
+             for k in range(pushed.shape[1]) if pushed[:, k].any()]
+    return f"push-out took the arms out of the body: {', '.join(parts)}" if parts else ""

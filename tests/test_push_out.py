@@ -1,0 +1,102 @@
+"""The push-out (core.push_out): an arm whose hand or forearm lies inside the target's body is
+rotated out of it by its own chain only, by about as much as it was inside; arms outside the
+body, frames it may not touch and the rest of the skeleton stay as they were."""
+from __future__ import annotations
+
+import numpy as np
+
+from r2et_blender.core import contact_features as CF
+from r2et_blender.core import kinematics
+from r2et_blender.core import push_out as P
+from r2et_blender.core import quaternion as Q
+from r2et_blender.core import skeleton
+from r2et_blender.core.types import Motion
+from r2et_blender.r2et import inference as r2et_inference
+from test_contact_guard import pose
+from test_contact_step import fixed_networks
+
+LEFT = list(skeleton.LIMB_JOINTS["left_arm"])
+HOVER = 0.9   # forearm fold that holds the hand about 6.5 cm in front of the broad body
+SUNK = 2.5    # … about 4.5 cm inside it
+
+
+def arm_depth(geo, q, arm: int) -> np.ndarray:
+    """(T,) the signed distance of the arm's deeper region (hand or forearm) to the body."""
+    d = CF.region_distances(geo, q)[0]
+    hand, forearm = P.ARMS[arm][1]
+    return np.minimum(d[:, hand], d[:, forearm])
+
+
+def test_a_sunk_arm_comes_out_to_the_surface_with_its_own_chain(broad_geo):
+    t = 8
+    q = pose(t, left_fold=SUNK, right_fold=HOVER)
+    q[:, skeleton.JOINT_INDEX["LeftUpLeg"]] = Q.from_axis_angle([1.0, 0.0, 0.0], 0.2)
+    keep = q.copy()
+    assert (arm_depth(broad_geo, q, 0) < -0.03).all()
+    out, report = P.push_out(broad_geo, q, smoothing_frames=0)
+    assert np.array_equal(q, keep)                                   # the input is not modified
+    after = arm_depth(broad_geo, out, 0)
+    assert (after > -0.003).all() and (after < 0.02).all()           # out, and not pushed far beyond
+    others = [j for j in range(skeleton.NUM_JOINTS) if j not in LEFT]
+    assert np.array_equal(out[:, others], q[:, others])              # right arm, legs, spine as they were
+    assert np.allclose(np.linalg.norm(out, axis=-1), 1.0, atol=1e-12)
+    assert report.pushed[:, 0].all() and not report.pushed[:, 1].any()
+    assert (report.depth_m[:, 0] > 0.03).all() and report.frames_pushed == t
+    # the forearm crosses the whole torso here: the arm turns out of it, a lot, but stays an arm
+    wrist = skeleton.JOINT_INDEX["LeftHand"]
+    moved = np.linalg.norm(kinematics.forward_kinematics(out, broad_geo.offsets)[1][:, wrist]
+                           - kinematics.forward_kinematics(q, broad_geo.offsets)[1][:, wrist], axis=-1)
+    assert (moved > report.depth_m[:, 0]).all() and (moved < 0.3).all()
+    assert "left arm on 8 of 8 frames" in P.summary(report.pushed)
+
+
+def test_nothing_moves_outside_the_body_where_it_may_not_or_without_geometry(broad_geo):
+    q = pose(6, left_fold=HOVER, right_fold=HOVER)
+    out, report = P.push_out(broad_geo, q)
+    assert np.array_equal(out, q) and report.frames_pushed == 0 and P.summary(report.pushed) == ""
+    sunk = pose(6, left_fold=SUNK)
+    out, report = P.push_out(broad_geo, sunk, active=np.zeros((6, 2), dtype=bool))
+    assert np.array_equal(out, sunk) and report.frames_pushed == 0
+    out, report = P.push_out(None, sunk)
+    assert np.array_equal(out, sunk)
+
+
+def test_the_arm_eases_out_and_back(broad_geo):
+    t = 40
+    q = pose(t, left_fold=HOVER)
+    q[15:25] = pose(10, left_fold=SUNK)
+    out, report = P.push_out(broad_geo, q)
+    angle = Q.angle_between(q[:, LEFT], out[:, LEFT]).max(axis=-1)
+    assert angle[:10].max() < 1e-6 and angle[-10:].max() < 1e-6     # far frames untouched
+    assert angle[14] > 1e-4 and angle[25] > 1e-4                     # the neighbours ease in and out
+    assert np.abs(np.diff(angle)).max() < 0.6 * angle.max()          # no pop
+    assert (arm_depth(broad_geo, out[17:23], 0) > -0.01).all()
+
+
+class _Settings(r2et_inference.InferenceSettings):
+    name = "fake_r2et"
+
+    def __init__(self, push: bool):
+        self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {},
+                            guard=True, contact_step=True, checks=True, push_out=push)
+
+
+def test_retarget_pushes_the_shape_intermediate_out_and_keeps_the_semantic_one(broad_character):
+    """Through :func:`r2et_inference.retarget`: networks that sink the target's left hand into
+    its body, for a performer (a BVH: no body) whose pose is the same. With the push-out the arm
+    comes out in q^{γ+φ} and so in the result at full strength; q^γ stays the skeleton-aware pose
+    (the balance sliders still go from one to the other); the report says on which frames."""
+    target = broad_character.character()
+    t = 12
+    sunk = pose(1, left_fold=SUNK)[0].astype(np.float32)
+    motion = Motion(name="sunk", rotations=pose(t, left_fold=SUNK),
+                    root_positions=np.tile(target.offsets[0], (t, 1)), fps=30.0, offsets=target.offsets)
+    geo = CF.geometry(target.offsets, target.vertices, target.weights)
+    phi = np.zeros((skeleton.NUM_JOINTS, 3))
+    pushed = r2et_inference.retarget(_Settings(True), motion, target, fixed_networks(sunk), phi)
+    assert (arm_depth(geo, pushed.info["q_shape"], 0) > -0.01).all()
+    assert (arm_depth(geo, pushed.rotations, 0) > -0.01).all()
+    assert (arm_depth(geo, pushed.info["q_sem"], 0) < -0.03).all()
+    assert pushed.info["push_out"][:, 0].all() and not pushed.info["push_out"][:, 1].any()
+    kept = r2et_inference.retarget(_Settings(False), motion, target, fixed_networks(sunk), phi)
+    assert kept.info["push_out"] is None and (arm_depth(geo, kept.rotations, 0) < -0.03).all()
