@@ -131,15 +131,17 @@ def test_user_path(installed_extension, empty_scene, model_file, tmp_path):
         strength = tgt.r2et_balance.strength
         assert strength == pytest.approx(0.8)
 
-        # --- a slider: LeftArm's gain (the UI pushes an undo step after the edit) ----------------
-        tgt.r2et_balance.LeftArm.gain = 0.3
+        # --- a slider: RightArm's gain (the UI pushes an undo step after the edit); the right
+        # forearm enters the obese body, so the run corrected that arm (the push-out) -----------
+        assert settings.last_report.count("push-out took the arms out of the body: right arm on") == 1
+        tgt.r2et_balance.RightArm.gain = 0.3
         _push("Gain")
         assert tgt.r2et_balance.status == ""
         slider_keys = _curves(result)
-        expected = _expected_keys(ext, tgt, cache, blend.reblend(cache.info, strength, {"LeftArm": 0.3}))
+        expected = _expected_keys(ext, tgt, cache, blend.reblend(cache.info, strength, {"RightArm": 0.3}))
         _assert_keys(slider_keys, expected, cache.frames)
-        assert _moved(slider_keys, run_keys, "LeftArm") > 1e-3
-        assert _moved(slider_keys, run_keys, "RightArm") < TOL  # rewritten (a limb bone), not moved
+        assert _moved(slider_keys, run_keys, "RightArm") > 1e-3
+        assert _moved(slider_keys, run_keys, "LeftArm") < TOL  # rewritten (a limb bone), not moved
         for bone in ("Hips", "Spine1", "Head", "LeftHand"):  # bones outside the limbs: not rewritten
             assert _bone_keys(run_keys, bone) and _same(_bone_keys(slider_keys, bone), _bone_keys(run_keys, bone)), bone
 
@@ -153,12 +155,12 @@ def test_user_path(installed_extension, empty_scene, model_file, tmp_path):
         # --- undo, step by step ------------------------------------------------------------------
         assert bpy.ops.ed.undo() == {"FINISHED"}  # the button
         tgt = bpy.data.objects["Hero"]
-        joint = tgt.r2et_balance.LeftArm
+        joint = tgt.r2et_balance.RightArm
         assert (joint.mode, joint.gain) == ("learned", pytest.approx(0.3))
         assert _same(_curves(tgt.animation_data.action), slider_keys)
         assert bpy.ops.ed.undo() == {"FINISHED"}  # the slider
         tgt = bpy.data.objects["Hero"]
-        assert tgt.r2et_balance.LeftArm.gain == pytest.approx(1.0)
+        assert tgt.r2et_balance.RightArm.gain == pytest.approx(1.0)
         assert tgt.animation_data.action.name == result_name and _same(_curves(tgt.animation_data.action), run_keys)
         assert bpy.ops.ed.undo() == {"FINISHED"}  # the retarget
         tgt = bpy.data.objects["Hero"]
