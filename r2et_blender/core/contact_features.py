@@ -254,42 +254,36 @@ def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, 
     return dist, normal, x[li, n_idx]
 
 
-def point_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every sample point's signed distance to the body (metres, negative inside), the body's
-    outward normal at its nearest face, the point's posed position and that face (its part's
-    index and the face's index in the part), for local ``rotations`` (L, 22, 4) with the root at
-    the origin: ((L, R, K), (L, R, K, 3), (L, R, K, 3), (L, R, K, 2) int); invalid samples are
-    +inf with a zero normal. :func:`region_distances` keeps the nearest point of each
-    region only; the push-out (:mod:`.push_out`) needs them all."""
+def point_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every sample point's signed distance to the body (metres, negative inside), its posed
+    position and the index of its nearest body part (into :attr:`ContactGeometry.part_joints`),
+    for local ``rotations`` (L, 22, 4) with the root at the origin: ((L, R, K), (L, R, K, 3),
+    (L, R, K) int); invalid samples are +inf. :func:`region_distances` keeps the nearest point of
+    each region only; the push-out (:mod:`.push_out`) needs them all."""
     q = np.asarray(rotations, dtype=np.float64).reshape(-1, skeleton.NUM_JOINTS, 4)
     flat = len(q)
     r_count, k = geo.points.shape[:2]
     if geo.num_parts == 0:
-        return (np.full((flat, r_count, k), np.inf), np.zeros((flat, r_count, k, 3)), np.zeros((flat, r_count, k, 3)),
-                np.zeros((flat, r_count, k, 2), dtype=np.int64))
+        return (np.full((flat, r_count, k), np.inf), np.zeros((flat, r_count, k, 3)),
+                np.zeros((flat, r_count, k), dtype=np.int64))
     world, pos = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((flat, 3)))
     rot = Q.to_matrix(world)
     trans = pos - (rot @ geo.tpose_positions[..., None])[..., 0]
     blended = geo.point_weights.reshape(r_count * k, -1) @ np.concatenate([rot.reshape(flat, -1, 9), trans], axis=-1)
     x = (blended[..., :9].reshape(flat, -1, 3, 3) @ geo.points.reshape(-1, 3)[..., None])[..., 0] + blended[..., 9:]
-    d = np.full((flat, r_count * k), np.inf)
-    normal = np.zeros((flat, r_count * k, 3))
-    which = np.zeros((flat, r_count * k, 2), dtype=np.int64)
+    n = r_count * k
+    d = np.full((flat, n), np.inf)
+    part = np.zeros((flat, n), dtype=np.int64)
+    xh = np.empty((4, flat * n), dtype=np.float32)  # homogeneous columns, float32 (as region_distances)
+    xh[3] = 1.0
     for p, j in enumerate(geo.part_joints):
-        xt = (x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]                 # (L, N, 3)
-        sp = xt @ geo.normals[p].T + geo.plane_offsets[p]                                 # (L, N, F)
-        face = sp.argmax(axis=-1)
-        dp = np.take_along_axis(sp, face[..., None], axis=-1)[..., 0]
+        xh[:3] = ((x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]).reshape(-1, 3).T
+        dp = (geo.planes[p].T @ xh).max(axis=0).reshape(flat, n).astype(np.float64)
         closer = dp < d
         d = np.where(closer, dp, d)
-        n_world = geo.normals[p][face] @ np.swapaxes(rot[:, j], -1, -2)                   # (L, N, 3): R_j n
-        normal = np.where(closer[..., None], n_world, normal)
-        which = np.where(closer[..., None], np.stack([np.full_like(face, p), face], axis=-1), which)
-    valid = geo.point_valid.reshape(-1)
-    d = np.where(valid, d, np.inf)
-    normal = np.where(valid[:, None], normal, 0.0)
-    return (d.reshape(flat, r_count, k), normal.reshape(flat, r_count, k, 3), x.reshape(flat, r_count, k, 3),
-            which.reshape(flat, r_count, k, 2))
+        part = np.where(closer, p, part)
+    d = np.where(geo.point_valid.reshape(-1), d, np.inf)
+    return d.reshape(flat, r_count, k), x.reshape(flat, r_count, k, 3), part.reshape(flat, r_count, k)
 
 
 def _scaled(dist: np.ndarray, height: float) -> np.ndarray:

@@ -25,7 +25,8 @@ the target's coarse body hulls):
   :data:`.skeleton.LIMB_JOINTS`): Δθ = (Jᵀ J + λ I)⁻¹ Jᵀ e, with e_p = ``margin`` − d_p for the
   violated constraints (0 for the others) and J_p the derivative of the point's displacement
   along its way out with respect to a residual rotation vector of each joint
-  (:func:`.contact_pull.distance_jacobian`), each joint's angle capped at ``max_angle``; up to
+  (:func:`.contact_pull.distance_jacobian`), lengthened by :data:`OVER_RELAXATION`, each
+  joint's angle capped at ``max_angle``; up to
   ``iterations`` times, the distances measured anew, until no point is more than ``tolerance``
   short of the margin (all points, not each region's deepest: the deepest changes as the arm
   turns);
@@ -65,6 +66,10 @@ the smoothing over time and the blend with q^γ leave it near the surface rather
 SMOOTHING_S = 0.1
 """σ (seconds) of the Gaussian that eases the push over time (:func:`push_out` takes frames)."""
 DEFAULT_SMOOTHING_FRAMES = 1.5
+OVER_RELAXATION = 1.3
+"""Each Gauss–Newton step is taken this much longer than its linear estimate: the hulls' distance
+grows slower than linearly as an arm turns out of a rounded body, so plain steps took about twice
+the work (1,000 validation frames onto the obese body), for 4 % less rotation."""
 
 
 @dataclass
@@ -111,7 +116,7 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
         if not len(sub):
             break
         c = cur[sub]
-        d, _normal, point, which = CF.point_distances(geo, c)                           # (S, R, K), …
+        d, point, part = CF.point_distances(geo, c)                                     # (S, R, K), …
         world, pos = kinematics.forward_kinematics(c, geo.offsets, root_position=zero[sub])
         li = np.arange(len(sub))[:, None]
         still = np.zeros(len(sub), dtype=bool)
@@ -124,7 +129,7 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
             if not bad.any():
                 continue
             pts = point[:, list(regions)].reshape(len(sub), -1, 3)                          # (S, 2K, 3)
-            pj = geo.part_joints[which[:, list(regions), :, 0].reshape(len(sub), -1)]      # (S, 2K) each point's part joint
+            pj = geo.part_joints[part[:, list(regions)].reshape(len(sub), -1)]             # (S, 2K) each point's part joint
             # the way out: away from the part's own axis (its joint's up direction), across it;
             # the same for every part of the torso, so a point leaving one part does not enter
             # the next (following the nearest face's normal did, and swung the arm back and forth)
@@ -136,7 +141,7 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
             jac = jac.reshape(len(sub), pts.shape[1], -1) * (err != 0)[..., None]         # (S, 2K, 9)
             jt = np.swapaxes(jac, -1, -2)
             step = np.linalg.solve(jt @ jac + damping * np.eye(jac.shape[-1]), (jt @ err[..., None]))[..., 0]
-            step = step.reshape(len(sub), len(joints), 3) * bad[:, None, None]
+            step = step.reshape(len(sub), len(joints), 3) * bad[:, None, None] * OVER_RELAXATION
             ang = np.minimum(np.linalg.norm(step, axis=-1), max_angle)
             c[:, joints] = Q.normalize(Q.multiply(c[:, joints], Q.from_axis_angle(step, ang)))
         cur[sub] = c
