@@ -27,6 +27,14 @@ def arm_depth(geo, q, arm: int) -> np.ndarray:
     return np.minimum(d[:, hand], d[:, forearm])
 
 
+def test_point_distances_hold_each_regions_nearest_point(broad_geo):
+    q = np.concatenate([pose(1, left_fold=f, right_fold=f / 2) for f in (SUNK, 2.0, 1.6, HOVER)])
+    d, x, part = CF.point_distances(broad_geo, q)
+    assert d.shape == x.shape[:-1] == part.shape == (4, len(CF.REGIONS), CF.POINTS_PER_REGION)
+    assert np.allclose(d.min(axis=-1), CF.region_distances(broad_geo, q)[0], atol=1e-12)
+    assert ((part >= 0) & (part < broad_geo.num_parts)).all()
+
+
 def test_a_sunk_arm_comes_out_to_the_surface_with_its_own_chain(broad_geo):
     t = 8
     q = pose(t, left_fold=SUNK, right_fold=HOVER)

@@ -175,11 +175,10 @@ def _build_geometry(offsets: np.ndarray, v: np.ndarray, w: np.ndarray) -> Contac
                            hulls)
 
 
-def region_distances(geo: ContactGeometry, rotations, regions=None, with_points: bool = False):
+def region_distances(geo: ContactGeometry, rotations, regions=None) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance (metres, negative inside) of each region's nearest sample point to the
     body and the body's outward normal there (world frame), for local ``rotations`` (..., 22, 4)
-    on ``geo``'s skeleton with the root at the origin: ((..., R), (..., R, 3)); ``with_points``:
-    also that sample point's posed position (..., R, 3), third. A region without
+    on ``geo``'s skeleton with the root at the origin: ((..., R), (..., R, 3)). A region without
     samples, or a character without body parts, gives +inf and a zero normal. ``regions``: only
     the first that many of :data:`REGIONS`, or only those indices of it, in that order (the same
     values, less work: the body parts are torso and head, so a region's distance depends on its
@@ -194,23 +193,21 @@ def region_distances(geo: ContactGeometry, rotations, regions=None, with_points:
     lead = q.shape[:-2]
     r_count, k = geo.points.shape[:2]
     if geo.num_parts == 0 or not geo.point_valid.any():
-        out = (np.full(lead + (r_count,), np.inf), np.zeros(lead + (r_count, 3)))
-        return out + (np.zeros(lead + (r_count, 3)),) if with_points else out
+        return np.full(lead + (r_count,), np.inf), np.zeros(lead + (r_count, 3))
     flat = int(np.prod(lead, dtype=np.int64))
     q = q.reshape(flat, skeleton.NUM_JOINTS, 4)
     dist = np.empty((flat, r_count))
     normal = np.empty((flat, r_count, 3))
-    point = np.empty((flat, r_count, 3))
     for start in range(0, flat, _CHUNK_POSES):
         sl = slice(start, start + _CHUNK_POSES)
-        dist[sl], normal[sl], point[sl] = _region_distances(geo, q[sl])
-    out = (dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3)))
-    return out + (point.reshape(lead + (r_count, 3)),) if with_points else out
+        dist[sl], normal[sl] = _region_distances(geo, q[sl])
+    return dist.reshape(lead + (r_count,)), normal.reshape(lead + (r_count, 3))
 
 
-def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`region_distances` of (L, 22, 4) poses: (L, R), (L, R, 3), and the nearest sample
-    points (L, R, 3)."""
+def _posed_point_distances(geo: ContactGeometry, q: np.ndarray):
+    """For (L, 22, 4) poses: the joints' world rotation matrices (L, 22, 3, 3) and positions
+    (L, 22, 3), the posed sample points (L, N, 3), each point's signed distance to the body
+    (L, N; +inf for invalid samples) and its nearest part (L, N) int."""
     flat = len(q)
     r_count, k = geo.points.shape[:2]
     world, pos = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((flat, 3)))
@@ -237,7 +234,16 @@ def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, 
         closer = sp < d
         d = np.where(closer, sp, d)
         part = np.where(closer, p, part)
-    d = np.where(geo.point_valid.reshape(-1), d, np.inf).reshape(flat, r_count, k)
+    d = np.where(geo.point_valid.reshape(-1), d, np.inf)
+    return rot, pos, x, d, part
+
+
+def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`region_distances` of (L, 22, 4) poses: (L, R), (L, R, 3)."""
+    flat = len(q)
+    r_count, k = geo.points.shape[:2]
+    rot, pos, x, d, part = _posed_point_distances(geo, q)
+    d = d.reshape(flat, r_count, k)
     near = d.argmin(axis=-1)                                                   # (L, R)
     dist = np.take_along_axis(d, near[..., None], axis=-1)[..., 0]
     # the outward normal at each region's nearest point: its nearest part's most distant face plane
@@ -251,7 +257,7 @@ def _region_distances(geo: ContactGeometry, q: np.ndarray) -> tuple[np.ndarray, 
     n_local = np.take_along_axis(geo.normals[p_star], s.argmax(axis=-1)[..., None, None], axis=-2)[..., 0, :]
     normal = (r_part @ n_local[..., None])[..., 0]
     normal = np.where(np.isfinite(dist)[..., None], normal, 0.0)
-    return dist, normal, x[li, n_idx]
+    return dist, normal
 
 
 def point_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -266,23 +272,7 @@ def point_distances(geo: ContactGeometry, rotations) -> tuple[np.ndarray, np.nda
     if geo.num_parts == 0:
         return (np.full((flat, r_count, k), np.inf), np.zeros((flat, r_count, k, 3)),
                 np.zeros((flat, r_count, k), dtype=np.int64))
-    world, pos = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((flat, 3)))
-    rot = Q.to_matrix(world)
-    trans = pos - (rot @ geo.tpose_positions[..., None])[..., 0]
-    blended = geo.point_weights.reshape(r_count * k, -1) @ np.concatenate([rot.reshape(flat, -1, 9), trans], axis=-1)
-    x = (blended[..., :9].reshape(flat, -1, 3, 3) @ geo.points.reshape(-1, 3)[..., None])[..., 0] + blended[..., 9:]
-    n = r_count * k
-    d = np.full((flat, n), np.inf)
-    part = np.zeros((flat, n), dtype=np.int64)
-    xh = np.empty((4, flat * n), dtype=np.float32)  # homogeneous columns, float32 (as region_distances)
-    xh[3] = 1.0
-    for p, j in enumerate(geo.part_joints):
-        xh[:3] = ((x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]).reshape(-1, 3).T
-        dp = (geo.planes[p].T @ xh).max(axis=0).reshape(flat, n).astype(np.float64)
-        closer = dp < d
-        d = np.where(closer, dp, d)
-        part = np.where(closer, p, part)
-    d = np.where(geo.point_valid.reshape(-1), d, np.inf)
+    _rot, _pos, x, d, part = _posed_point_distances(geo, q)
     return d.reshape(flat, r_count, k), x.reshape(flat, r_count, k, 3), part.reshape(flat, r_count, k)
 
 

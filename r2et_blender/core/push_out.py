@@ -66,6 +66,8 @@ the smoothing over time and the blend with q^γ leave it near the surface rather
 SMOOTHING_S = 0.1
 """σ (seconds) of the Gaussian that eases the push over time (:func:`push_out` takes frames)."""
 DEFAULT_SMOOTHING_FRAMES = 1.5
+"""σ (frames) when :func:`push_out` is called without one; :func:`..r2et.inference.retarget`
+passes :data:`SMOOTHING_S` at the motion's rate."""
 OVER_RELAXATION = 1.3
 """Each Gauss–Newton step is taken this much longer than its linear estimate: the hulls' distance
 grows slower than linearly as an arm turns out of a rounded body, so plain steps took about twice
@@ -100,7 +102,6 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     allowed = np.ones((t, 2), dtype=bool) if active is None else np.asarray(active, dtype=bool)
     dist = CF.region_distances(geo, q)[0]
     inside = np.stack([np.minimum(dist[:, a], dist[:, b]) for _, (a, b) in ARMS], axis=-1)
-    inside = np.where(np.isfinite(inside), inside, np.inf)
     need = allowed & (inside < margin)
     depth = np.where(need, np.maximum(-inside, 0.0), 0.0)
     rows = np.flatnonzero(need.any(axis=-1))

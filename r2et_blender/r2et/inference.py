@@ -311,7 +311,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
                                               far if dist_sem is None else dist_sem, source_dist, planted,
                                               arms=not pushing)
         q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
-        q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
+        if not pushing:   # with the push-out no arm keeps a shape residual to scale down
+            q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
     step_weight = found = None
     if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below
         from ..core import contact_transfer, self_contacts
