@@ -528,8 +528,9 @@ def test_batch_esc_takes_back_what_it_wrote(scene, installed_extension):
     op, reports = _op(actions="Walk,Wave,Jump", scope="OBJECT")
     batch.start_modal(op, bpy.context)
     job = op._r2et_run.job
+    # One step at a time: a timer event advances for a time budget and may step past this state.
     while not (job.progress.item == 1 and job.progress.stage == "read" and job.progress.done >= 200):
-        assert batch.modal_step(op, bpy.context, TIMER) == {"RUNNING_MODAL"}
+        assert job.step() == "RUNNING"
     assert "Walk → Tgt" in bpy.data.actions  # the first action was written
     assert batch.modal_step(op, bpy.context, types.SimpleNamespace(type="ESC", value="PRESS")) == {"CANCELLED"}
     assert reports == [({"WARNING"}, "Retarget cancelled; nothing was changed")]
