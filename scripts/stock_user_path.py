@@ -171,6 +171,7 @@ def main(zip_path: Path, repo: Path) -> None:
         keep = tgt.animation_data.action
         assert bpy.ops.r2et.retarget(source=bvh.name, target=tgt.name) == {"FINISHED"}, settings.last_report
         assert settings.last_report.startswith("r2et:") and "penetration" in settings.last_readout, settings.last_report
+        assert "performer body fitted to the skeleton" in settings.last_report, settings.last_report  # from the zip's models/
         t = step(f"BVH {clip.name}: {settings.last_report}", t)
         tgt.animation_data.action = keep
         bpy.data.objects.remove(bvh)

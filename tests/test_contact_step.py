@@ -95,11 +95,11 @@ def test_the_hand_eases_onto_the_body_and_off_it(broad_geo):
 class _Settings(r2et_inference.InferenceSettings):
     name = "fake_r2et"
 
-    def __init__(self, contact_step: bool):
+    def __init__(self, contact_step: bool, fit_performer: bool = True):
         # the guard off: on this synthetic body's thick limbs a hand on the belly takes the
         # forearm's skin a little inside, which the guard then eases back (tests/test_contact_guard.py)
         self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {},
-                            guard=False, contact_step=contact_step, checks=False)
+                            guard=False, contact_step=contact_step, checks=False, fit_performer=fit_performer)
 
 
 def fixed_networks(frame_pose: np.ndarray) -> SimpleNamespace:
@@ -133,11 +133,12 @@ def test_retarget_steps_the_shape_result_where_the_performer_touches(broad_chara
     assert np.allclose(stepped.info["contact_step"][:, 0], 1.0) and (stepped.info["contact_step"][:, 1] == 0).all()
     plain = r2et_inference.retarget(_Settings(False), motion, target, forward, phi)
     assert (hand_distance(geo, plain.rotations)[:, 0] > 0.05).all() and plain.info["contact_step"] is None
-    # a motion without a performer body: the contact is unknown, nothing is stepped
+    # a motion without a performer body, no body fitted: the contact is unknown, nothing is stepped
     unknown = Motion(name="bvh", rotations=motion.rotations, root_positions=motion.root_positions, fps=30.0,
                      offsets=target.offsets)
-    r = r2et_inference.retarget(_Settings(True), unknown, target, forward, phi)
+    r = r2et_inference.retarget(_Settings(True, fit_performer=False), unknown, target, forward, phi)
     assert (hand_distance(geo, r.rotations)[:, 0] > 0.05).all() and r.info["contact_step"] is None
+    assert r.info["performer_body"] is None and stepped.info["performer_body"] == "mesh"
 
 
 def test_summary_for_the_user():

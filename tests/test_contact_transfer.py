@@ -7,6 +7,8 @@ arms hanging. Each contact must land, on the target, within 1.5 cm of the perfor
 point scaled."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -170,6 +172,65 @@ def test_a_clap_near_the_chest_is_pushed_out_of_a_bulkier_body(broad_geo, wide_g
     assert (SC.hand_gap(SC.posed_points(wide_geo, out)[0]) < SC.HAND_HAND_TOUCH_M).all()
 
 
+def test_claps_alone_are_finds_hand_hand_contacts(broad_geo):
+    t = 30
+    q = pose(t)
+    q[10:20] = clap_pose(broad_geo, 0.3)[:1]
+    found, claps = SC.find(broad_geo, q), SC.claps(broad_geo, q)
+    assert np.array_equal(claps.weight[..., 0], found.weight[..., 0]) and (claps.weight[..., 1:] == 0).all()
+    assert (claps.kind[10:20] == SC.TYPES.index("hand_hand")).all() and (claps.kind[:10] == -1).all()
+    assert np.allclose(claps.wrists_chest, found.wrists_chest) and (claps.hand.joint == -1).all()
+    assert SC.claps(broad_geo, pose(t)) is None and SC.claps(None, q) is None
+
+
+def test_the_push_out_keeps_a_held_clap_together(broad_geo, wide_geo):
+    """A clap carried onto the wide body leaves the forearms in its belly; the push-out with the
+    wrists held swings the elbows out and keeps the hands (wrist and palm) where they were."""
+    from r2et_blender.core import push_out as PO
+
+    contacts = SC.claps(broad_geo, clap_pose(broad_geo, 0.25))
+    carried, report = CT.transfer(wide_geo, pose(T), contacts)
+    assert (CF.region_distances(wide_geo, carried)[0][:, 2:] < -0.02).all()      # forearms inside
+    held, _ = PO.push_out(wide_geo, carried, anchor=report.weight)
+    free, _ = PO.push_out(wide_geo, carried)
+    assert (CF.region_distances(wide_geo, held)[0][:, 2:] > 0.0).all()          # out of the body
+    assert (SC.hand_gap(SC.posed_points(wide_geo, held)[0]) < 0.02).all()       # still a clap
+    assert (SC.hand_gap(SC.posed_points(wide_geo, free)[0]) > 0.05).all()       # not without the hold
+    wrist = lambda q: kinematics.forward_kinematics(q, wide_geo.offsets, root_position=np.zeros((T, 3)))[1][:, [17, 21]]
+    assert np.abs(wrist(held) - wrist(carried)).max() < 0.01
+
+
+def test_retarget_keeps_the_performers_clap(broad_character):
+    """Through :func:`r2et_inference.retarget` with the checks (networks that change nothing): the
+    broad performer's clap near its chest onto the wide body, whose shoulders hold the copied
+    hands apart; the clap carry brings them together (the push-out keeps them so), without it
+    they stay apart."""
+    from r2et_blender.training import synthetic
+
+    wide = synthetic.synthetic_character("wide", width=2.2, limb_radius=0.05, resolution=8).character()
+    geo = CF.geometry(wide.offsets, wide.vertices, wide.weights)
+    perf = broad_character.character()
+    t = 12
+    q = np.tile(clap_pose(CF.geometry(perf.offsets, perf.vertices, perf.weights), 0.25)[:1], (t, 1, 1))
+    motion = Motion(name="clap", rotations=q, root_positions=np.tile(perf.offsets[0], (t, 1)), fps=30.0,
+                    offsets=perf.offsets, source=perf)
+    same = SimpleNamespace(skeleton=lambda q, g_a, g_b: q, shape=lambda q, g, pa, pb, c: (q, np.ones(q.shape[:3])))
+    phi = np.zeros((skeleton.NUM_JOINTS, 3))
+    gap = lambda r: SC.hand_gap(SC.posed_points(geo, r.rotations)[0])  # noqa: E731
+    kept = r2et_inference.retarget(_Checked(True), motion, wide, same, phi)
+    assert (gap(kept) < SC.HAND_HAND_TOUCH_M).all() and np.allclose(kept.info["claps"], 1.0)
+    assert (CF.region_distances(geo, kept.rotations)[0] > -0.02).all()
+    apart = r2et_inference.retarget(_Checked(False), motion, wide, same, phi)
+    assert (gap(apart) > 0.2).all() and apart.info["claps"] is None
+
+
+class _Checked(r2et_inference.InferenceSettings):
+    name = "checked"
+
+    def __init__(self, claps: bool):
+        self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {}, carry_claps=claps)
+
+
 def pos_chest(geo):
     return kinematics.rest_positions(geo.offsets)[J["Spine2"]] - geo.offsets[0]
 
@@ -245,7 +306,9 @@ def test_retarget_carries_the_performers_contact_instead_of_the_nearest_surface_
     assert (landing_error(geo, carried.info["q_sem"], 1, expected) < 0.015).all()
     assert (landing_error(geo, carried.info["q_shape"], 1, expected) < 0.015).all()
     unknown = Motion(name="bvh", rotations=q_perf, root_positions=motion.root_positions, fps=30.0, offsets=target.offsets)
-    r = r2et_inference.retarget(_Settings(True), unknown, target, forward, phi)
+    no_fit = _Settings(True)
+    no_fit.fit_performer = False
+    r = r2et_inference.retarget(no_fit, unknown, target, forward, phi)
     assert (landing_error(geo, r.rotations, 1, expected) > 0.05).all()
 
 

@@ -643,13 +643,13 @@ def test_prefetched_contact_inputs_match_and_pass_errors_on():
     target, source = synthetic_character(), synthetic_character(seed=4, scale=1.0, arm=1.0)
     motion = synthetic_motion(12, seed=3, source=source)
     q_sem = motion.rotations[None, 2:9]
-    plain = ContactInputs(motion, target, motion.rotations).chunk(2)(q_sem)
-    early = ContactInputs(motion, target, motion.rotations)
+    plain = ContactInputs(motion, target, motion.rotations, source).chunk(2)(q_sem)
+    early = ContactInputs(motion, target, motion.rotations, source)
     early.prefetch()
     np.testing.assert_array_equal(early.chunk(2)(q_sem), plain)
     broken = Character(name="broken", offsets=source.offsets, present=source.present, vertices=source.vertices,
                        faces=source.faces, weights=source.weights[:, :5])     # not (V, 22)
-    bad = ContactInputs(synthetic_motion(12, seed=3, source=broken), target, motion.rotations)
+    bad = ContactInputs(synthetic_motion(12, seed=3, source=broken), target, motion.rotations, broken)
     bad.prefetch()
     with pytest.raises(ValueError, match="weights must have shape"):
         bad.chunk(0)(q_sem)

@@ -98,7 +98,8 @@ def _is_tool(name: str) -> bool:
 
 
 ZIP_BUDGET_BYTES = 5 * 1024 * 1024
-"""The zip holds the add-on's code (~0.4 MB) and the bundled weights (models/, ~4 MB)."""
+"""The zip holds the add-on's code (~0.4 MB), the bundled weights and the performer body templates
+(models/, ~4 MB)."""
 
 
 def test_zip_is_the_add_on(built_extension_zip):

@@ -86,12 +86,12 @@ class _Settings(r2et_inference.InferenceSettings):
 
     def __init__(self, push: bool):
         self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {},
-                            guard=True, contact_step=True, checks=True, push_out=push)
+                            guard=True, contact_step=True, checks=True, push_out=push, fit_performer=False)
 
 
 def test_retarget_pushes_the_shape_intermediate_out_and_keeps_the_semantic_one(broad_character):
     """Through :func:`r2et_inference.retarget`: networks that sink the target's left hand into
-    its body, for a performer (a BVH: no body) whose pose is the same. With the push-out the arm
+    its body, for a performer (a BVH: no body, none fitted) whose pose is the same. With the push-out the arm
     comes out in q^{γ+φ} and so in the result at full strength; q^γ stays the skeleton-aware pose
     (the balance sliders still go from one to the other); the report says on which frames."""
     target = broad_character.character()

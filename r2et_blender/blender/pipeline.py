@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import bpy
 
-from ..core import contact_guard, contact_step, foot_plant, push_out, residual_checks
+from ..core import contact_guard, contact_step, foot_plant, performer_body, push_out, residual_checks
 from ..core import methods as methods_mod
 from ..core import readout as readout_mod
 from ..core.errors import R2ETError, RigError
@@ -193,7 +193,8 @@ def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float |
     # The balance sliders' cache (R²ET intermediates on the result action); never fails the run.
     info = result.info
     checks = residual_checks.summary(info.get("skeleton_scale"), info.get("copy_guard_scale"), info.get("planted"))
-    note = "; ".join(n for n in (note, body_note, checks, foot_plant.summary(info.get("foot_plant")),
+    note = "; ".join(n for n in (note, body_note, performer_body.summary(info.get("performer_body")), checks,
+                                 foot_plant.summary(info.get("foot_plant")),
                                  contact_step.summary(result.info.get("contact_step")),
                                  push_out.summary(result.info.get("push_out")),
                                  contact_guard.summary(result.info.get("guard_scale")), balance.store_result(

@@ -83,7 +83,7 @@ def bundled_characters(split: str) -> list[Path]:
     return [f for f in files if json.loads(f.with_suffix(".json").read_text()).get("split") == split]
 
 
-PROTOCOL_KEYS = ("windows", "pairs_per_window", "frame_step", "pairs", "motions")
+PROTOCOL_KEYS = ("windows", "pairs_per_window", "frame_step", "pairs", "motions", "performer")
 
 
 def merge_results(results: dict, earlier: dict) -> dict:
@@ -172,6 +172,9 @@ def main(argv=None) -> int:
     ap.add_argument("--merge", type=Path, nargs="+", default=None,
                     help="results.json of earlier runs with the same protocol: their methods join this table"
                          " (with --methods none: only merge them, e.g. runs of single methods made in parallel)")
+    ap.add_argument("--performer", choices=runner.PERFORMERS, default="mesh",
+                    help="what the methods get of the performer: its body ('mesh', default) or, like a BVH"
+                         " source, its skeleton only ('skeleton'); the measures always use its body")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered contact sheet")
     ap.add_argument("--out", type=Path, required=True)
@@ -201,7 +204,8 @@ def main(argv=None) -> int:
         pick = lambda name: getattr(args, name) if getattr(args, name) is not None else proto[name]  # noqa: E731
         results = runner.evaluate(motions, characters, [m.strip() for m in args.methods.split(",") if m.strip()],
                                   pairs=pairs, frame_step=pick("frame_step"), max_windows=pick("max_windows"),
-                                  pairs_per_window=pick("pairs_per_window"), progress=not args.quiet)
+                                  pairs_per_window=pick("pairs_per_window"), progress=not args.quiet,
+                                  performer=args.performer)
     except Exception as exc:
         print(f"error: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}", file=sys.stderr)
         return 1

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,9 @@ from ..core.types import Character, Motion
 from . import self_contact as self_contact_mod
 
 WINDOW = 120
+PERFORMERS = ("mesh", "skeleton")
+"""What the methods are given of the performer A: its body (``mesh``) or only its skeleton
+(``skeleton``: like a BVH source, a performer without a body); the measures use A's body in both."""
 
 
 @dataclass
@@ -166,8 +169,10 @@ class _Acc:
 def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], method_names: list[str], *,
              pairs: list[tuple[str, str]] | None = None, frame_step: int = 2, max_windows: int | None = None,
              pairs_per_window: int | None = None, progress: bool = True, extra_methods: dict | None = None,
-             trace: bool = True) -> dict:
+             trace: bool = True, performer: str = "mesh") -> dict:
     """Run the benchmark; returns a JSON-ready dict (written by :func:`write_json`).
+
+    ``performer``: one of :data:`PERFORMERS`, what the methods see of the performer.
 
     ``pairs_per_window``: evaluate each window on N of the pairs only, cycling through the pairs
     from window to window (every pair is still covered, on different motions), instead of all.
@@ -177,6 +182,8 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
     from ..core import self_contacts
     from ..r2et.inference import contact_geometry
 
+    if performer not in PERFORMERS:
+        raise ValueError(f"performer '{performer}': use one of {', '.join(PERFORMERS)}")
     by_name = {c.name: c for c in characters}
     if pairs is None:
         pairs = [(a.name, b.name) for a in characters for b in characters if a.name != b.name]
@@ -204,14 +211,16 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
                 perf = copy.retarget(win, A.character)
                 perf_motion = Motion(name=win.name, rotations=perf.rotations, root_positions=perf.root_positions,
                                      fps=win.fps, offsets=A.character.offsets, source=A.character)
+                given = perf_motion if performer == "mesh" else replace(perf_motion, source=Character(
+                    name=A.name, offsets=A.character.offsets, present=A.character.present))
                 posed_a, pos_a = metrics.pose_mesh(A.geo, perf_motion.rotations, perf_motion.root_positions,
                                                    A.character.offsets)
                 mesh_a = metrics.mesh_measures(A.geo, posed_a, frames)
                 geo_a = contact_geometry(A.character)
-                performances[a_name] = (perf_motion, pos_a,
+                performances[a_name] = (perf_motion, given, pos_a,
                                         {k: v <= metrics.CONTACT_CM for k, v in mesh_a.hand_distance.items()},
                                         geo_a, self_contacts.find(geo_a, perf_motion.rotations))
-            perf_motion, pos_a, touching, geo_a, found = performances[a_name]
+            perf_motion, given, pos_a, touching, geo_a, found = performances[a_name]
             geo_b = contact_geometry(B.character)
             ref = copy.retarget(perf_motion, B.character)
             pos_ref = kinematics.forward_kinematics(ref.rotations, B.character.offsets, root_position=ref.root_positions)[1]
@@ -227,7 +236,7 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
                 groups.append(f"action {action_group(bm.name)}")
             for name, method in methods.items():
                 t0 = time.perf_counter()
-                res = method.retarget(perf_motion, B.character)
+                res = method.retarget(given, B.character)
                 dt = time.perf_counter() - t0
                 posed_b, pos_b = metrics.pose_mesh(B.geo, res.rotations, res.root_positions, B.character.offsets)
                 mesh_b = metrics.mesh_measures(B.geo, posed_b, frames, hands_at=touching)
@@ -259,6 +268,7 @@ def evaluate(motions: list[BenchMotion], characters: list[BenchCharacter], metho
         "windows": len(wins),
         "pairs_per_window": per,
         "frame_step": frame_step,
+        "performer": performer,
         "traces": traces,
     }
 

@@ -39,11 +39,13 @@ class InferenceSettings:
     residual smoothing (seconds), whether the contact step (:mod:`.contact_step`) rests touching
     hands on the body, whether the contact guard (:mod:`.contact_guard`) checks the shape
     correction, whether the do-no-harm checks (:mod:`.residual_checks`) run and whether, with
-    them, the push-out (:mod:`.push_out`) corrects the arms."""
+    them, the push-out (:mod:`.push_out`) corrects the arms, and whether a performer without a
+    body gets one fitted to its skeleton (:mod:`..core.performer_body`)."""
 
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
-                       checks: bool = True, push_out: bool = True) -> None:
+                       checks: bool = True, push_out: bool = True, fit_performer: bool = True,
+                       carry_claps: bool = True) -> None:
         from ..core.contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
         from ..core.push_out import DEFAULT_MARGIN_M
 
@@ -55,6 +57,12 @@ class InferenceSettings:
         self.push_out = bool(push_out)
         """With the checks: whether the push-out (:mod:`.push_out`) takes the arms out of the body
         in place of the shape module's arm correction."""
+        self.fit_performer = bool(fit_performer)
+        """Whether a motion without a performer body gets one fitted to its skeleton
+        (:mod:`..core.performer_body`) for finding the performer's contacts."""
+        self.carry_claps = bool(carry_claps)
+        """With the checks: whether the performer's hand–hand contacts are carried to the target
+        (:func:`..core.self_contacts.claps`, :func:`..core.contact_transfer.carry`)."""
         self.push_margin = DEFAULT_MARGIN_M
         """The push-out's target distance to the body's coarse hulls (metres)."""
         self.guard_tolerance = DEFAULT_TOLERANCE_M
@@ -94,6 +102,45 @@ def shapes(motion: Motion, character: Character, source_shape, phi_mean: np.ndar
 
 
 _GEOMETRY_CACHE: dict[tuple, tuple] = {}
+_FITTED: dict[bytes, Character] = {}
+_TEMPLATES: list = []
+PERFORMER_BODIES = "performer_bodies.npz"
+"""File name of the shipped body templates in ``models/`` (:mod:`..core.performer_body`)."""
+
+
+def performer_templates() -> list:
+    """The shipped :class:`..core.performer_body.BodyTemplate` list (loaded once); empty when
+    the file is not there (a checkout without it: the performer then stays without a body)."""
+    if not _TEMPLATES:
+        from ..core import performer_body
+        from .variants import bundled
+
+        path = bundled(PERFORMER_BODIES)
+        if path is not None:
+            _TEMPLATES.extend(performer_body.load_templates(path))
+    return _TEMPLATES
+
+
+def performer(motion: Motion, character: Character, fit: bool = True) -> tuple[Character | None, str | None]:
+    """(the performer's body, where it comes from): ``motion.source`` when it has a mesh
+    ("mesh"); else, with ``fit`` and a target with a mesh (only then are contacts looked for),
+    a template fitted to the performer's skeleton (``"fitted <template>"``, cached by the
+    offsets); else (None, None)."""
+    if motion.source is not None and motion.source.has_mesh:
+        return motion.source, "mesh"
+    if not fit or not character.has_mesh or not performer_templates():
+        return None, None
+    from ..core import performer_body
+
+    key = np.asarray(motion.offsets, dtype=np.float64).tobytes()
+    hit = _FITTED.get(key)
+    if hit is None:
+        present = motion.source.present if motion.source is not None else None
+        hit, _name = performer_body.fitted_performer(performer_templates(), motion.offsets, present)
+        if len(_FITTED) >= 8:
+            _FITTED.pop(next(iter(_FITTED)))
+        _FITTED[key] = hit
+    return hit, hit.name
 
 
 def contact_geometry(character: Character):
@@ -118,10 +165,12 @@ def contact_geometry(character: Character):
 class ContactInputs:
     """The contact features of one retargeting call, computed only if a network asks for them:
     the target's regions under each chunk's q^γ, the source's hands under the source motion on
-    the performer's body (``motion.source``; unknown without its mesh)."""
+    the performer's body (``performer``: :func:`performer`; unknown without one)."""
 
-    def __init__(self, motion: Motion, character: Character, q_source: np.ndarray):
+    def __init__(self, motion: Motion, character: Character, q_source: np.ndarray,
+                 performer: Character | None = None):
         self.motion, self.character, self.q_source = motion, character, q_source
+        self.performer = performer
         self._source = None
         self.target_distances: dict[int, np.ndarray] = {}
         """The target regions' distances (T_chunk, 4) under each chunk's q^γ, by chunk start."""
@@ -158,8 +207,7 @@ class ContactInputs:
 
     def _source_distances(self):
         if self._source is None:
-            src = self.motion.source
-            geo = contact_geometry(src) if src is not None else None
+            geo = contact_geometry(self.performer) if self.performer is not None else None
             if geo is None:
                 self._source = (None, 1.0)
             else:
@@ -171,7 +219,7 @@ class ContactInputs:
 
     def source_distances(self) -> np.ndarray | None:
         """(T, 2) the performer's hands' signed distances to its body (metres), None without a
-        performer mesh."""
+        performer body."""
         self._wait()
         return self._source_distances()[0]
 
@@ -260,7 +308,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     step = max(1, int(method.chunk_frames))
     chunks = [slice(s, min(s + step, t_all)) for s in range(0, t_all, step)]
     progress = progress or getattr(method, "progress", None)  # (frames done, frames); may raise to stop
-    contact = ContactInputs(motion, character, q_copy)
+    performer_char, performer_kind = performer(motion, character, bool(getattr(method, "fit_performer", True)))
+    contact = ContactInputs(motion, character, q_copy, performer_char)
     if contact_features and t_all:
         contact.prefetch()
     sigma = float(getattr(method, "smoothing_s", 0.0) or 0.0) * float(motion.fps)
@@ -317,7 +366,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below
         from ..core import contact_transfer, self_contacts
 
-        found = self_contacts.find(contact_geometry(motion.source) if motion.source is not None else None, q_copy,
+        found = self_contacts.find(contact_geometry(performer_char) if performer_char is not None else None, q_copy,
                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
     elif getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
         from ..core.contact_step import contact_step
@@ -338,11 +387,23 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
 
         q_sem, q_shape, transfer_report = carry(geo, q_sem, q_shape, found)
         step_weight = transfer_report.weight
+    clap_weight = None
+    if checks and found is None and geo is not None and performer_char is not None \
+            and bool(getattr(method, "carry_claps", True)):
+        # the performer's claps carried: both hands where the performer's are (relative to the
+        # chest), in q^γ and q^{γ+φ}; before the push-out, which then finds them outside
+        from ..core import contact_transfer, self_contacts
+
+        claps = self_contacts.claps(contact_geometry(performer_char), q_copy,
+                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
+        if claps is not None:
+            q_sem, q_shape, clap_report = contact_transfer.carry(geo, q_sem, q_shape, claps)
+            clap_weight = clap_report.weight
     push_report = None
     if pushing:   # last of the arms' corrections: no hand or forearm left inside the body
         from ..core import push_out as PO
 
-        q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
+        q_shape, push_report = PO.push_out(geo, q_shape, anchor=clap_weight, margin=method.push_margin,
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
@@ -370,5 +431,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
               "phi_B": phi_b, "guard_scale": guard_scale, "contact_step": step_weight,
               "skeleton_scale": None if choice is None else choice.scale, "copy_guard_scale": copy_guard,
               "planted": planted, "foot_plant": plant_weight,
-              "push_out": None if push_report is None else push_report.pushed, **info},
+              "push_out": None if push_report is None else push_report.pushed, "performer_body": performer_kind,
+              "claps": clap_weight,
+              **info},
     )
