@@ -183,28 +183,11 @@ def test_claps_alone_are_finds_hand_hand_contacts(broad_geo):
     assert SC.claps(broad_geo, pose(t)) is None and SC.claps(None, q) is None
 
 
-def test_the_push_out_keeps_a_held_clap_together(broad_geo, wide_geo):
-    """A clap carried onto the wide body leaves the forearms in its belly; the push-out with the
-    wrists held swings the elbows out and keeps the hands (wrist and palm) where they were."""
-    from r2et_blender.core import push_out as PO
-
-    contacts = SC.claps(broad_geo, clap_pose(broad_geo, 0.25))
-    carried, report = CT.transfer(wide_geo, pose(T), contacts)
-    assert (CF.region_distances(wide_geo, carried)[0][:, 2:] < -0.02).all()      # forearms inside
-    held, _ = PO.push_out(wide_geo, carried, anchor=report.weight)
-    free, _ = PO.push_out(wide_geo, carried)
-    assert (CF.region_distances(wide_geo, held)[0][:, 2:] > 0.0).all()          # out of the body
-    assert (SC.hand_gap(SC.posed_points(wide_geo, held)[0]) < 0.02).all()       # still a clap
-    assert (SC.hand_gap(SC.posed_points(wide_geo, free)[0]) > 0.05).all()       # not without the hold
-    wrist = lambda q: kinematics.forward_kinematics(q, wide_geo.offsets, root_position=np.zeros((T, 3)))[1][:, [17, 21]]
-    assert np.abs(wrist(held) - wrist(carried)).max() < 0.01
-
-
 def test_retarget_keeps_the_performers_clap(broad_character):
     """Through :func:`r2et_inference.retarget` with the checks (networks that change nothing): the
-    broad performer's clap near its chest onto the wide body, whose shoulders hold the copied
-    hands apart; the clap carry brings them together (the push-out keeps them so), without it
-    they stay apart."""
+    broad performer's clap onto the wide body, in whose belly the copied forearms sink. The
+    push-out takes each arm out its own way and pulls the hands apart; with the claps held (``r2et_claps``)
+    they come out as one."""
     from r2et_blender.training import synthetic
 
     wide = synthetic.synthetic_character("wide", width=2.2, limb_radius=0.05, resolution=8).character()
@@ -217,9 +200,11 @@ def test_retarget_keeps_the_performers_clap(broad_character):
     same = SimpleNamespace(skeleton=lambda q, g_a, g_b: q, shape=lambda q, g, pa, pb, c: (q, np.ones(q.shape[:3])))
     phi = np.zeros((skeleton.NUM_JOINTS, 3))
     gap = lambda r: SC.hand_gap(SC.posed_points(geo, r.rotations)[0])  # noqa: E731
+    assert (SC.hand_gap(SC.posed_points(geo, q)[0]) < SC.HAND_HAND_TOUCH_M).all()   # Copy: together, inside
+    assert (CF.region_distances(geo, q)[0][:, 2:] < -0.02).all()                      # the forearms in the belly
     kept = r2et_inference.retarget(_Checked(True), motion, wide, same, phi)
     assert (gap(kept) < SC.HAND_HAND_TOUCH_M).all() and np.allclose(kept.info["claps"], 1.0)
-    assert (CF.region_distances(geo, kept.rotations)[0] > -0.02).all()
+    assert (CF.region_distances(geo, kept.rotations)[0][:, :2] > -0.005).all()
     apart = r2et_inference.retarget(_Checked(False), motion, wide, same, phi)
     assert (gap(apart) > 0.2).all() and apart.info["claps"] is None
 

@@ -108,3 +108,28 @@ def test_retarget_pushes_the_shape_intermediate_out_and_keeps_the_semantic_one(b
     assert pushed.info["push_out"][:, 0].all() and not pushed.info["push_out"][:, 1].any()
     kept = r2et_inference.retarget(_Settings(False), motion, target, fixed_networks(sunk), phi)
     assert kept.info["push_out"] is None and (arm_depth(geo, kept.rotations, 0) < -0.03).all()
+
+
+def test_hold_together_moves_a_clap_out_as_one(broad_geo):
+    """Hands together in front of the broad body's belly, sunk in it: the push-out takes each
+    out its own way and pulls them apart; held together (a clap), both move by the larger of the
+    two displacements, so they stay together and out of the body, palms as they were."""
+    from r2et_blender.core import contact_transfer as CT
+    from r2et_blender.core import self_contacts as SC
+
+    t = 6
+    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
+    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.03, -0.05, 0.12], (t, 1)))
+    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.03, -0.05, 0.12], (t, 1)))
+    gap = lambda r: SC.hand_gap(SC.posed_points(broad_geo, r)[0])  # noqa: E731
+    assert (gap(q) < 0.02).all() and (CF.region_distances(broad_geo, q)[0][:, :2] < -0.01).all()
+    pushed, _ = P.push_out(broad_geo, q)
+    weight = np.array([0.0, 0.5, 1.0, 1.0, 1.0, 0.0])
+    held = P.hold_together(q, pushed, broad_geo.offsets, weight)
+    assert np.array_equal(held[[0, 5]], pushed[[0, 5]])                 # weight 0: the push as it was
+    assert (gap(pushed)[2:5] > gap(q)[2:5] + 0.01).all()
+    assert (gap(held)[2:5] < gap(q)[2:5] + 0.005).all()                 # still together
+    assert (CF.region_distances(broad_geo, held)[0][2:5, :2] > -0.01).all()   # and out of the body
+    world = lambda r: kinematics.forward_kinematics(r, broad_geo.offsets)[0]  # noqa: E731
+    hands = [skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"]]
+    assert np.allclose(np.abs((world(held)[2:5, hands] * world(q)[2:5, hands]).sum(-1)), 1.0, atol=1e-9)

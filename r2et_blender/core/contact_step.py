@@ -26,8 +26,9 @@ body hulls of the target's and the performer's meshes):
 - the rotation the step added (q_shape⁻¹ · q_stepped per joint) is smoothed over time with the
   same σ, so that a hand eases onto the body and off it.
 
-Only frames with s > 0 are computed. Without a performer body (a BVH motion, or a source without
-a mesh) the performer's contact is unknown and nothing changes; a target without body geometry
+Only frames with s > 0 are computed. A performer without a mesh (a BVH motion) gets a body
+fitted to its skeleton (:mod:`.performer_body`, in :func:`..r2et.inference.retarget`); with no
+performer body at all the contact is unknown and nothing changes; a target without body geometry
 is left as it is too. The contact guard (:mod:`.contact_guard`) runs after the step and checks it
 together with the networks' correction.
 

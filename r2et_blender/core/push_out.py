@@ -53,7 +53,7 @@ from . import quaternion as Q
 from . import skeleton, temporal
 from .contact_pull import distance_jacobian
 
-__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "SMOOTHING_S", "ANCHOR_WEIGHT", "push_out", "summary"]
+__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "SMOOTHING_S", "push_out", "hold_together", "summary"]
 
 ARMS: tuple[tuple[str, tuple[int, int]], ...] = (
     ("left_arm", (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm"))),
@@ -65,9 +65,6 @@ DEFAULT_MARGIN_M = 0.005
 the smoothing over time and the blend with q^γ leave it near the surface rather than inside."""
 SMOOTHING_S = 0.1
 """σ (seconds) of the Gaussian that eases the push over time (:func:`push_out` takes frames)."""
-ANCHOR_WEIGHT = 4.0
-"""How much a held wrist's drift (per axis) counts against one sample point's depth in the
-push's least-squares step (:func:`push_out`'s ``anchor``)."""
 _WRISTS = (skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"])
 DEFAULT_SMOOTHING_FRAMES = 1.5
 """σ (frames) when :func:`push_out` is called without one; :func:`..r2et.inference.retarget`
@@ -91,15 +88,13 @@ class PushReport:
         return int(self.pushed.any(axis=-1).sum())
 
 
-def push_out(geo: CF.ContactGeometry | None, q, active=None, *, anchor=None, margin: float = DEFAULT_MARGIN_M,
+def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = DEFAULT_MARGIN_M,
              iterations: int = 20, damping: float = 1e-3, max_angle: float = 0.3, tolerance: float = 0.002,
              smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES) -> tuple[np.ndarray, PushReport]:
     """``q`` (T, 22, 4) with each arm whose hand or forearm lies inside the target's body rotated
     out of it by the least rotation of its chain (module docstring). ``geo``: the target's contact
     geometry (None: unchanged); ``active`` (T, 2) bool: the frames and arms the push may move
-    (None: all); ``anchor`` (T, 2) in [0, 1]: how firmly each wrist stays where it is (a carried
-    clap: :data:`ANCHOR_WEIGHT` times that, as three more rows of the least-squares step, so the
-    elbow swings out around the held hand). Returns (rotations, report); the input is not modified."""
+    (None: all). Returns (rotations, report); the input is not modified."""
     q = np.array(q, dtype=np.float64)
     t = q.shape[0]
     none = PushReport(np.zeros((t, 2), dtype=bool), np.zeros((t, 2)))
@@ -116,8 +111,6 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, anchor=None, mar
     before = q[rows].copy()
     cur = before.copy()
     zero = np.zeros((len(rows), 3))
-    hold = np.zeros((len(rows), 2)) if anchor is None else np.clip(np.asarray(anchor, np.float64)[rows], 0.0, 1.0)
-    wrists0 = kinematics.forward_kinematics(before, geo.offsets, root_position=zero)[1][:, list(_WRISTS)]
     up = np.array([0.0, 1.0, 0.0])
     open_ = np.ones(len(rows), dtype=bool)
     for _ in range(max(0, int(iterations))):
@@ -148,14 +141,6 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, anchor=None, mar
             out_dir = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
             jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)  # (S, 2K, 3, 3)
             jac = jac.reshape(len(sub), pts.shape[1], -1) * (err != 0)[..., None]         # (S, 2K, 9)
-            w_hold = ANCHOR_WEIGHT * hold[sub, k]
-            if w_hold.any():   # the wrist held: its drift along x, y and z brought back
-                wrist = pos[:, _WRISTS[k]]
-                axes = np.broadcast_to(np.eye(3), (len(sub), 3, 3))
-                wj = distance_jacobian(world[:, None, joints], pos[:, None, joints],
-                                       np.repeat(wrist[:, None], 3, axis=1), axes).reshape(len(sub), 3, -1)
-                jac = np.concatenate([jac, wj * w_hold[:, None, None]], axis=1)
-                err = np.concatenate([err, (wrists0[sub, k] - wrist) * w_hold[:, None]], axis=1)
             jt = np.swapaxes(jac, -1, -2)
             step = np.linalg.solve(jt @ jac + damping * np.eye(jac.shape[-1]), (jt @ err[..., None]))[..., 0]
             step = step.reshape(len(sub), len(joints), 3) * bad[:, None, None] * OVER_RELAXATION
@@ -170,18 +155,40 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, anchor=None, mar
     out = q.copy()
     arms = [j for limb, _ in ARMS for j in skeleton.LIMB_JOINTS[limb]]
     out[:, arms] = Q.normalize(Q.multiply(q[:, arms], added[:, arms]))
-    if anchor is not None and hold.any():
-        # a held hand keeps its world orientation too (its palm stays where it was): its local
-        # rotation takes back what its parent's turned, by the anchor's weight
-        world_in = kinematics.forward_kinematics(q, geo.offsets, root_position=np.zeros((t, 3)))[0]
-        world_out = kinematics.forward_kinematics(out, geo.offsets, root_position=np.zeros((t, 3)))[0]
-        weight = np.clip(np.asarray(anchor, np.float64), 0.0, 1.0)
-        for k, wrist in enumerate(_WRISTS):
-            held = np.flatnonzero(weight[:, k] > 0)
-            parent = skeleton.PARENTS[wrist]
-            kept = Q.multiply(Q.multiply(Q.inverse(world_out[held, parent]), world_in[held, parent]), q[held, wrist])
-            out[held, wrist] = Q.nlerp(out[held, wrist], kept, weight[held, k][:, None])
     return out, PushReport(need, depth)
+
+
+def hold_together(q_before, q_after, offsets, weight) -> np.ndarray:
+    """``q_after`` (T, 22, 4), the push-out of ``q_before``, with the two hands moved as one where
+    ``weight`` (T,) in [0, 1] > 0 (the performer claps): both wrists displaced by the larger of
+    the two displacements the push gave them, reached by two-bone IK of each arm (the elbow kept
+    on the side the push put it), the hands keeping their world orientation of ``q_before``;
+    blended with ``q_after`` by the weight. So a clap the push would pull apart (each hand out of
+    the body its own way) moves out of the body together."""
+    from .limb_ik import two_bone_ik
+
+    q_after = np.array(q_after, dtype=np.float64)
+    w = np.clip(np.asarray(weight, dtype=np.float64), 0.0, 1.0)
+    rows = np.flatnonzero(w > 0)
+    if not len(rows):
+        return q_after
+    zero = np.zeros((len(rows), 3))
+    world_b, pos_b = kinematics.forward_kinematics(np.asarray(q_before, np.float64)[rows], offsets, root_position=zero)
+    _w, pos_a = kinematics.forward_kinematics(q_after[rows], offsets, root_position=zero)
+    wrists = list(_WRISTS)
+    disp = pos_a[:, wrists] - pos_b[:, wrists]                                        # (R, 2, 3)
+    larger = np.linalg.norm(disp, axis=-1).argmax(axis=-1)
+    common = disp[np.arange(len(rows)), larger]
+    q = q_after[rows].copy()
+    for k, wrist in enumerate(_WRISTS):
+        fore = skeleton.PARENTS[wrist]
+        upper = skeleton.PARENTS[fore]
+        q = two_bone_ik(q, offsets, (upper, fore, wrist), pos_b[:, wrist] + common, hint=pos_a[:, fore])
+        world_q = kinematics.forward_kinematics(q, offsets, root_position=zero)[0]
+        q[:, wrist] = Q.normalize(Q.multiply(Q.inverse(world_q[:, fore]), world_b[:, wrist]))
+    out = q_after.copy()
+    out[rows] = Q.nlerp(q_after[rows], q, w[rows][:, None, None])
+    return out
 
 
 def summary(pushed) -> str:

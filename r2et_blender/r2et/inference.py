@@ -45,7 +45,7 @@ class InferenceSettings:
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
                        checks: bool = True, push_out: bool = True, fit_performer: bool = True,
-                       carry_claps: bool = True) -> None:
+                       carry_claps: bool = False) -> None:
         from ..core.contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
         from ..core.push_out import DEFAULT_MARGIN_M
 
@@ -61,8 +61,9 @@ class InferenceSettings:
         """Whether a motion without a performer body gets one fitted to its skeleton
         (:mod:`..core.performer_body`) for finding the performer's contacts."""
         self.carry_claps = bool(carry_claps)
-        """With the checks: whether the performer's hand–hand contacts are carried to the target
-        (:func:`..core.self_contacts.claps`, :func:`..core.contact_transfer.carry`)."""
+        """With the checks and the push-out: whether the hands are held together where the
+        performer's touch each other (:func:`..core.self_contacts.claps`,
+        :func:`..core.push_out.hold_together`); off by default (``r2et_claps``)."""
         self.push_margin = DEFAULT_MARGIN_M
         """The push-out's target distance to the body's coarse hulls (metres)."""
         self.guard_tolerance = DEFAULT_TOLERANCE_M
@@ -363,6 +364,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         if not pushing:   # with the push-out no arm keeps a shape residual to scale down
             q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
     step_weight = found = None
+    before_arms = q_shape   # the arms before the contact corrections (claps are held from here)
     if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below
         from ..core import contact_transfer, self_contacts
 
@@ -388,23 +390,22 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_sem, q_shape, transfer_report = carry(geo, q_sem, q_shape, found)
         step_weight = transfer_report.weight
     clap_weight = None
-    if checks and found is None and geo is not None and performer_char is not None \
-            and bool(getattr(method, "carry_claps", True)):
-        # the performer's claps carried: both hands where the performer's are (relative to the
-        # chest), in q^γ and q^{γ+φ}; before the push-out, which then finds them outside
+    if pushing and found is None and performer_char is not None and bool(getattr(method, "carry_claps", False)):
+        # the performer's claps: where its hands touch each other, the push-out's hands are
+        # moved as one (below), from where they were before the contact step
         from ..core import contact_transfer, self_contacts
 
         claps = self_contacts.claps(contact_geometry(performer_char), q_copy,
                                     smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
-        if claps is not None:
-            q_sem, q_shape, clap_report = contact_transfer.carry(geo, q_sem, q_shape, claps)
-            clap_weight = clap_report.weight
+        clap_weight = None if claps is None else claps.weight[:, 0, 0]
     push_report = None
     if pushing:   # last of the arms' corrections: no hand or forearm left inside the body
         from ..core import push_out as PO
 
-        q_shape, push_report = PO.push_out(geo, q_shape, anchor=clap_weight, margin=method.push_margin,
+        q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
+        if clap_weight is not None:
+            q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight)
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
