@@ -33,6 +33,10 @@ the target's coarse body hulls):
 - the rotation the push added is smoothed over time (σ = ``smoothing_frames``) so that an arm
   eases out of the body and back.
 
+Where the performer's hands touch each other (a clap, folded arms), :func:`hold_together` then
+moves the two hands as one, by a shared displacement from where they were before the contact
+step, so the push does not pull them apart (``carry_claps`` of the method; ``r2et_no_claps``
+turns it off).
 Where the performer's hand touches its body the contact step (:mod:`.contact_step`) has already
 put the target's hand on the body's surface; the push then only keeps it from sinking deeper
 than the margin.
@@ -158,13 +162,15 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     return out, PushReport(need, depth)
 
 
-def hold_together(q_before, q_after, offsets, weight) -> np.ndarray:
+def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0) -> np.ndarray:
     """``q_after`` (T, 22, 4), the push-out of ``q_before``, with the two hands moved as one where
-    ``weight`` (T,) in [0, 1] > 0 (the performer claps): both wrists displaced by the larger of
-    the two displacements the push gave them, reached by two-bone IK of each arm (the elbow kept
-    on the side the push put it), the hands keeping their world orientation of ``q_before``;
-    blended with ``q_after`` by the weight. So a clap the push would pull apart (each hand out of
-    the body its own way) moves out of the body together."""
+    ``weight`` (T,) in [0, 1] > 0 (the performer claps): both wrists displaced by one shared
+    displacement, reached by two-bone IK of each arm (the elbow kept on the side the push put
+    it), the hands keeping their world orientation of ``q_before``; blended with ``q_after`` by
+    the weight. So a clap the push would pull apart (each hand out of the body its own way) moves
+    out of the body together. The shared displacement is the two hands' displacements weighted
+    by the fourth power of their lengths (close to the larger one, without jumping from one hand
+    to the other), smoothed over time (σ = ``smoothing_frames``)."""
     from .limb_ik import two_bone_ik
 
     q_after = np.array(q_after, dtype=np.float64)
@@ -172,20 +178,24 @@ def hold_together(q_before, q_after, offsets, weight) -> np.ndarray:
     rows = np.flatnonzero(w > 0)
     if not len(rows):
         return q_after
-    zero = np.zeros((len(rows), 3))
-    world_b, pos_b = kinematics.forward_kinematics(np.asarray(q_before, np.float64)[rows], offsets, root_position=zero)
-    _w, pos_a = kinematics.forward_kinematics(q_after[rows], offsets, root_position=zero)
+    t = len(q_after)
+    zero = np.zeros((t, 3))
+    world_b, pos_b = kinematics.forward_kinematics(np.asarray(q_before, np.float64), offsets, root_position=zero)
+    pos_a = kinematics.forward_kinematics(q_after, offsets, root_position=zero)[1]
     wrists = list(_WRISTS)
-    disp = pos_a[:, wrists] - pos_b[:, wrists]                                        # (R, 2, 3)
-    larger = np.linalg.norm(disp, axis=-1).argmax(axis=-1)
-    common = disp[np.arange(len(rows)), larger]
+    disp = pos_a[:, wrists] - pos_b[:, wrists]                                        # (T, 2, 3)
+    share = np.sum(disp ** 2, axis=-1) ** 2
+    common = (share[..., None] * disp).sum(axis=1) / np.maximum(share.sum(axis=1), 1e-30)[:, None]
+    if smoothing_frames > 0 and t > 2:
+        common = temporal.smooth(common, smoothing_frames)
     q = q_after[rows].copy()
-    for k, wrist in enumerate(_WRISTS):
+    sub = np.zeros((len(rows), 3))
+    for wrist in _WRISTS:
         fore = skeleton.PARENTS[wrist]
         upper = skeleton.PARENTS[fore]
-        q = two_bone_ik(q, offsets, (upper, fore, wrist), pos_b[:, wrist] + common, hint=pos_a[:, fore])
-        world_q = kinematics.forward_kinematics(q, offsets, root_position=zero)[0]
-        q[:, wrist] = Q.normalize(Q.multiply(Q.inverse(world_q[:, fore]), world_b[:, wrist]))
+        q = two_bone_ik(q, offsets, (upper, fore, wrist), pos_b[rows, wrist] + common[rows], hint=pos_a[rows, fore])
+        world_q = kinematics.forward_kinematics(q, offsets, root_position=sub)[0]
+        q[:, wrist] = Q.normalize(Q.multiply(Q.inverse(world_q[:, fore]), world_b[rows, wrist]))
     out = q_after.copy()
     out[rows] = Q.nlerp(q_after[rows], q, w[rows][:, None, None])
     return out

@@ -2,7 +2,7 @@
 by one validation character and retargeted onto another, measured by the benchmark's runner
 (penetration, semantic error, the self-contact measures of :mod:`.self_contact`).
 
-    python -m r2et_blender.evaluation.contact_bench --out runs/contact [--methods copy,r2et,r2et_claps,r2et_transfer]
+    python -m r2et_blender.evaluation.contact_bench --out runs/contact [--methods copy,r2et,r2et_no_claps,r2et_transfer]
 
 Pairs (:data:`PAIRS`, validation characters): thin→bulky, bulky→thin, average→tall. Prints one
 table per pair and one pooled over the pairs (frame-weighted means; kept shares and location
@@ -23,7 +23,7 @@ from . import contact_set, runner
 
 PAIRS: tuple[tuple[str, str], ...] = (("thin_woman", "obese_woman"), ("overweight_man", "thin_woman"),
                                       ("teen_boy", "stocky_man"))
-DEFAULT_METHODS = "copy,r2et,r2et_claps,r2et_transfer"
+DEFAULT_METHODS = "copy,r2et,r2et_no_claps,r2et_transfer"
 _TYPES = (*SC.TYPES, "hand_body")
 
 

@@ -45,7 +45,7 @@ class InferenceSettings:
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
                        checks: bool = True, push_out: bool = True, fit_performer: bool = True,
-                       carry_claps: bool = False) -> None:
+                       carry_claps: bool = True) -> None:
         from ..core.contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
         from ..core.push_out import DEFAULT_MARGIN_M
 
@@ -63,7 +63,7 @@ class InferenceSettings:
         self.carry_claps = bool(carry_claps)
         """With the checks and the push-out: whether the hands are held together where the
         performer's touch each other (:func:`..core.self_contacts.claps`,
-        :func:`..core.push_out.hold_together`); off by default (``r2et_claps``)."""
+        :func:`..core.push_out.hold_together`); ``r2et_no_claps`` turns it off."""
         self.push_margin = DEFAULT_MARGIN_M
         """The push-out's target distance to the body's coarse hulls (metres)."""
         self.guard_tolerance = DEFAULT_TOLERANCE_M
@@ -390,7 +390,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_sem, q_shape, transfer_report = carry(geo, q_sem, q_shape, found)
         step_weight = transfer_report.weight
     clap_weight = None
-    if pushing and found is None and performer_char is not None and bool(getattr(method, "carry_claps", False)):
+    if pushing and found is None and performer_char is not None and bool(getattr(method, "carry_claps", True)):
         # the performer's claps: where its hands touch each other, the push-out's hands are
         # moved as one (below), from where they were before the contact step
         from ..core import contact_transfer, self_contacts
@@ -405,7 +405,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
         if clap_weight is not None:
-            q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight)
+            q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
+                                       smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)

@@ -32,7 +32,7 @@ class _Method(InferenceSettings):
                  source_shape=None, chunk_frames: int | None = None, meta: dict | None = None,
                  smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
                  contact_step: bool = True, checks: bool = True, contact_transfer: bool = False,
-                 push_out: bool = True, fit_performer: bool = True, carry_claps: bool = False):
+                 push_out: bool = True, fit_performer: bool = True, carry_claps: bool = True):
         self.model = model
         self.contact_transfer = bool(contact_transfer)
         """Whether the performer's self-contacts are carried to the target (:mod:`.contact_transfer`)

@@ -42,9 +42,9 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
     ("r2et_no_fit", "R²ET w/o fitted performer",
      "full R²ET that looks for no contacts of a performer without a body (a BVH motion) instead of fitting a "
      "body to its skeleton", {"fit_performer": False}),
-    ("r2et_claps", "R²ET holding claps",
-     "full R²ET that moves the hands as one where the performer's touch each other (claps kept more often, "
-     "touching hands a little farther from the body)", {"carry_claps": True}),
+    ("r2et_no_claps", "R²ET w/o clap hold",
+     "full R²ET that lets the push-out take each hand out of the body its own way where the performer's hands "
+     "touch each other (claps and folded arms come apart more often)", {"carry_claps": False}),
     ("r2et_no_checks", "R²ET w/o checks",
      "full R²ET without the do-no-harm checks (every residual of the networks on every frame)", {"checks": False}),
 )

@@ -15,7 +15,8 @@ ROWS = [
     ("copy", "Copy"), ("copy_raw_root", "Copy†"), ("optim", "optim (per clip)"),
     ("r2et_wo_gw", "R²ET w/oGW"), ("r2et_wo_w", "R²ET w/oW"), ("r2et_no_guard", "R²ET w/o contact guard"),
     ("r2et_no_step", "R²ET w/o contact step"), ("r2et_no_checks", "R²ET w/o checks"),
-    ("r2et_no_push", "R²ET w/o push-out"),
+    ("r2et_no_push", "R²ET w/o push-out"), ("r2et_no_fit", "R²ET w/o fitted performer"),
+    ("r2et_no_claps", "R²ET w/o clap hold"),
     ("r2et", "R²ET (full)"),
 ]
 
@@ -25,14 +26,15 @@ def _f(v, pattern):
 
 
 def bench_table(results: dict, group: str = "all") -> str:
-    lines = ["| Method | Pen. % | Contact cm | Kept % | Sem. ×1000 | MSE | Local MSE | Jitter ×Copy | FPS |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| Method | Pen. % | Contact cm | Kept % | Claps kept % | Sem. ×1000 | MSE | Local MSE | Jitter ×Copy | FPS |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for key, label in ROWS:
         row = results["methods"].get(key, {}).get(group)
         if row is None:
             continue
+        claps = row.get("self_contact", {}).get("hand_hand", {}).get("kept_pct")
         lines.append(f"| {label} | {_f(row['penetration_pct'], '{:.2f}')} | {_f(row['contact_cm'], '{:.2f}')} | "
-                     f"{_f(row['contact_kept_pct'], '{:.0f}')} | {_f(row['semantic_x1000'], '{:.3f}')} | "
+                     f"{_f(row['contact_kept_pct'], '{:.0f}')} | {_f(claps, '{:.0f}')} | {_f(row['semantic_x1000'], '{:.3f}')} | "
                      f"{_f(row['mse'], '{:.3f}')} | {_f(row['local_mse'], '{:.3f}')} | "
                      f"{_f(row['jitter_vs_copy'], '{:.2f}')} | {_f(row['fps'], '{:,.0f}')} |")
     return "\n".join(lines)
@@ -93,7 +95,8 @@ def _stage_seconds(stage_seconds: dict, n: int) -> float:
     return 0.0
 
 
-def card(meta: dict, config: dict, results: dict | None, weights: Path, note: str | None = None) -> str:
+def card(meta: dict, config: dict, results: dict | None, weights: Path, note: str | None = None,
+         skeleton: dict | None = None) -> str:
     td = meta.get("training_data", {})
     minutes = meta.get("training_seconds", 0) / 60
     stage = meta.get("stage_seconds", {})
@@ -129,6 +132,13 @@ def card(meta: dict, config: dict, results: dict | None, weights: Path, note: st
                 bench_table(results), "",
                 "### Do no harm (against Copy on the same windows)", "", harm_table(results), "",
                 "### Each action group of the validation motions (full R²ET)", "", group_table(results), ""]
+    if skeleton is not None:
+        out += ["### The performer as a skeleton only (as from a BVH file)", "",
+                "The same protocol with the methods given the performer's skeleton without its mesh "
+                "(`bench --split val --performer skeleton`): R²ET fits a body to it "
+                "(`core/performer_body.py`) to find its contacts; the measures still use the performer's "
+                "real body, whose girth a skeleton does not tell.", "",
+                bench_table(skeleton), "", group_table(skeleton), ""]
     out += ["## Motion distributions", "", MOTIONS, ""]
     out += ["## Config", "", "```json", json.dumps(config, indent=1), "```", ""]
     return "\n".join(out)
@@ -138,6 +148,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", type=Path, required=True)
     ap.add_argument("--bench", type=Path, default=None)
+    ap.add_argument("--bench-skeleton", type=Path, default=None,
+                    help="results.json of the same benchmark with --performer skeleton")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--note", default=None, help="a provenance line for the card (how these weights were made)")
     args = ap.parse_args(argv)
@@ -145,8 +157,9 @@ def main(argv=None) -> int:
 
     model, config, meta = load_model(args.weights)
     results = json.loads(args.bench.read_text()) if args.bench else None
+    skeleton = json.loads(args.bench_skeleton.read_text()) if args.bench_skeleton else None
     text = card(meta, config.to_dict() if hasattr(config, "to_dict") else dict(config), results, args.weights,
-                args.note)
+                args.note, skeleton)
     out = args.out or args.weights.parent / "README.md"
     out.write_text(text)
     print(f"wrote {out}")
