@@ -363,6 +363,16 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape = residual_checks.scale_residual(q_sem, q_shape, reason)
         if not pushing:   # with the push-out no arm keeps a shape residual to scale down
             q_shape, _share = residual_checks.minimal_shape(geo, q_sem, q_shape, source_dist=source_dist)
+    clap_weight = None
+    if pushing and not getattr(method, "contact_transfer", False) and performer_char is not None \
+            and bool(getattr(method, "carry_claps", True)):
+        # the performer's claps: where its hands touch each other, the push-out's hands are moved
+        # as one (below), from where they were before the contact step
+        from ..core import contact_transfer, self_contacts
+
+        claps = self_contacts.claps(contact_geometry(performer_char), q_copy,
+                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
+        clap_weight = None if claps is None else claps.weight[:, 0, 0]
     step_weight = found = None
     before_arms = q_shape   # the arms before the contact corrections (claps are held from here)
     if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below
@@ -389,15 +399,6 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
 
         q_sem, q_shape, transfer_report = carry(geo, q_sem, q_shape, found)
         step_weight = transfer_report.weight
-    clap_weight = None
-    if pushing and found is None and performer_char is not None and bool(getattr(method, "carry_claps", True)):
-        # the performer's claps: where its hands touch each other, the push-out's hands are
-        # moved as one (below), from where they were before the contact step
-        from ..core import contact_transfer, self_contacts
-
-        claps = self_contacts.claps(contact_geometry(performer_char), q_copy,
-                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
-        clap_weight = None if claps is None else claps.weight[:, 0, 0]
     push_report = None
     if pushing:   # last of the arms' corrections: no hand or forearm left inside the body
         from ..core import push_out as PO
