@@ -114,9 +114,9 @@ def performer_templates() -> list:
     the file is not there (a checkout without it: the performer then stays without a body)."""
     if not _TEMPLATES:
         from ..core import performer_body
-        from .variants import bundled
+        from ..paths import bundled_model
 
-        path = bundled(PERFORMER_BODIES)
+        path = bundled_model(PERFORMER_BODIES)
         if path is not None:
             _TEMPLATES.extend(performer_body.load_templates(path))
     return _TEMPLATES

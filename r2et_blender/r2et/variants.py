@@ -88,8 +88,9 @@ def check_weights_file(path, backend: str = "auto", *, where: str = "") -> None:
 def bundled(name: str) -> Path | None:
     """The shipped weights file ``name``: in ``models/`` inside the package (the extension) or
     next to it (the repository); None when it is not there."""
-    here = Path(__file__).resolve().parent.parent
-    return next((p for p in (here / "models" / name, here.parent / "models" / name) if p.is_file()), None)
+    from ..paths import bundled_model
+
+    return bundled_model(name)
 
 
 def _choose(backend: str, weights_file) -> tuple[str, Path] | None:

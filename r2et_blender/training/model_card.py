@@ -107,7 +107,9 @@ def card(meta: dict, config: dict, results: dict | None, weights: Path, note: st
         "## Licence", "",
         "**Non-commercial use only.** These weights were trained on the Bandai Namco Research Motion Dataset "
         "(© 2022 Bandai Namco Research Inc., CC BY-NC 4.0) and inherit its non-commercial restriction "
-        "(attribution: Bandai Namco Research Inc.). The bundled characters used for training are CC0-1.0.", "",
+        "(attribution: Bandai Namco Research Inc.). The bundled characters used for training are CC0-1.0, and so is "
+        "`performer_bodies.npz` beside the weights: the templates of the body fitted to a performer without a mesh "
+        "(the cast's average man and woman, `python -m r2et_blender.assets.performer_templates`).", "",
         "## Training", "",
         f"- Data: {td.get('clips', '?')} clips, {td.get('frames', '?'):,} frames at 30 fps, "
         f"{td.get('windows', '?'):,} windows of 60 frames (`dataset-2`), played on the training characters "
