@@ -133,3 +133,25 @@ def test_hold_together_moves_a_clap_out_as_one(broad_geo):
     world = lambda r: kinematics.forward_kinematics(r, broad_geo.offsets)[0]  # noqa: E731
     hands = [skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"]]
     assert np.allclose(np.abs((world(held)[2:5, hands] * world(q)[2:5, hands]).sum(-1)), 1.0, atol=1e-9)
+
+
+def test_the_guarded_hold_lets_go_where_it_would_sink_a_hand(broad_geo):
+    """Hands together just in front of the broad body; one of them moved into the body (as
+    a contact step towards the body would). The shared displacement takes the other hand in as
+    well; with the body given, the hold lets go there and that hand stays where it was."""
+    from r2et_blender.core import contact_transfer as CT
+
+    t = 5
+    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
+    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.03, -0.05, 0.25], (t, 1)))
+    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.03, -0.05, 0.25], (t, 1)))
+    assert (CF.region_distances(broad_geo, q)[0][:, :2] > 0.0).all()
+    wrist = kinematics.forward_kinematics(q, broad_geo.offsets, root_position=np.zeros((t, 3)))[1]
+    moved = CT.two_bone_ik(q, broad_geo.offsets, 0, wrist[:, skeleton.JOINT_INDEX["LeftHand"]] - [0.0, 0.0, 0.2])
+    d_moved = CF.region_distances(broad_geo, moved)[0]
+    assert (d_moved[:, 0] < -0.015).all() and (d_moved[:, 1] > 0.0).all()
+    weight = np.ones(t)
+    blind = P.hold_together(q, moved, broad_geo.offsets, weight)
+    assert (CF.region_distances(broad_geo, blind)[0][:, 1] < -0.015).all()     # the right hand follows in
+    guarded = P.hold_together(q, moved, broad_geo.offsets, weight, geo=broad_geo)
+    assert np.allclose(guarded, moved) and (CF.region_distances(broad_geo, guarded)[0][:, 1] > 0.0).all()

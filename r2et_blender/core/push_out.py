@@ -57,7 +57,8 @@ from . import quaternion as Q
 from . import skeleton, temporal
 from .contact_pull import distance_jacobian
 
-__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "SMOOTHING_S", "push_out", "hold_together", "summary"]
+__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
+           "summary"]
 
 ARMS: tuple[tuple[str, tuple[int, int]], ...] = (
     ("left_arm", (CF.REGIONS.index("left_hand"), CF.REGIONS.index("left_forearm"))),
@@ -162,7 +163,34 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     return out, PushReport(need, depth)
 
 
-def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0) -> np.ndarray:
+HOLD_TOLERANCE_M = 0.01
+"""How much deeper (metres) than the push-out left it the clap hold may take a hand into the body
+before it lets go on that frame (:func:`hold_together` with ``geo``)."""
+
+
+def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0,
+                  geo: CF.ContactGeometry | None = None, tolerance: float = HOLD_TOLERANCE_M) -> np.ndarray:
+    """:func:`_hold` (below), and with the target's contact geometry ``geo`` guarded: on frames
+    where the held pose takes a hand more than ``tolerance`` deeper into the body than ``q_after``
+    has it (the shared displacement carries one hand the way the other moved), the hold lets go,
+    eased over time (σ = ``smoothing_frames``). Only the hands are checked: a forearm may rest on
+    the body, as folded arms do."""
+    held = _hold(q_before, q_after, offsets, weight, smoothing_frames)
+    if geo is None or geo.num_parts == 0:
+        return held
+    hands = slice(0, 2)
+    deeper = (CF.region_distances(geo, held)[0][:, hands]
+              < np.minimum(CF.region_distances(geo, q_after)[0][:, hands], 0.0) - tolerance).any(axis=-1)
+    if not deeper.any():
+        return held
+    # eased: the smoothed share of such frames, tripled (a lone frame keeps part of the hold)
+    spread = temporal.smooth(deeper.astype(np.float64), smoothing_frames) * 3.0 if smoothing_frames > 0 \
+        else deeper.astype(np.float64)
+    keep = 1.0 - np.clip(spread, 0.0, 1.0)
+    return _hold(q_before, q_after, offsets, np.asarray(weight, dtype=np.float64) * keep, smoothing_frames)
+
+
+def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0) -> np.ndarray:
     """``q_after`` (T, 22, 4), the push-out of ``q_before``, with the two hands moved as one where
     ``weight`` (T,) in [0, 1] > 0 (the performer claps): both wrists displaced by one shared
     displacement, reached by two-bone IK of each arm (the elbow kept on the side the push put

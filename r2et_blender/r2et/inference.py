@@ -406,8 +406,9 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
         if clap_weight is not None:
-            q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
-                                       smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
+            held = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
+                                    smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)
+            q_shape = held
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
