@@ -172,15 +172,14 @@ def test_a_clap_near_the_chest_is_pushed_out_of_a_bulkier_body(broad_geo, wide_g
     assert (SC.hand_gap(SC.posed_points(wide_geo, out)[0]) < SC.HAND_HAND_TOUCH_M).all()
 
 
-def test_claps_alone_are_finds_hand_hand_contacts(broad_geo):
+def test_clap_weight_is_finds_hand_hand_weight(broad_geo):
     t = 30
     q = pose(t)
     q[10:20] = clap_pose(broad_geo, 0.3)[:1]
-    found, claps = SC.find(broad_geo, q), SC.claps(broad_geo, q)
-    assert np.array_equal(claps.weight[..., 0], found.weight[..., 0]) and (claps.weight[..., 1:] == 0).all()
-    assert (claps.kind[10:20] == SC.TYPES.index("hand_hand")).all() and (claps.kind[:10] == -1).all()
-    assert np.allclose(claps.wrists_chest, found.wrists_chest) and (claps.hand.joint == -1).all()
-    assert SC.claps(broad_geo, pose(t)) is None and SC.claps(None, q) is None
+    found, weight = SC.find(broad_geo, q), SC.clap_weight(broad_geo, q)
+    assert np.array_equal(weight, found.weight[:, 0, 0]) and np.array_equal(weight, found.weight[:, 1, 0])
+    assert np.allclose(weight[10:20], 1.0) and (weight[:10] < 1.0).all() and (weight[20:] < 1.0).all()
+    assert SC.clap_weight(broad_geo, pose(t)) is None and SC.clap_weight(None, q) is None
 
 
 def test_retarget_keeps_the_performers_clap(broad_character):

@@ -164,8 +164,9 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
 
 
 HOLD_TOLERANCE_M = 0.01
-"""How much deeper (metres) than the push-out left it the clap hold may take a hand into the body
-before it lets go on that frame (:func:`hold_together` with ``geo``)."""
+"""How much deeper (reference metres of the body-normalised form, like every length here) than
+the push-out left it the clap hold may take a hand into the body before it lets go on that frame
+(:func:`hold_together` with ``geo``)."""
 
 
 def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0,

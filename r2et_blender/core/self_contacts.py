@@ -43,7 +43,7 @@ from . import skeleton, temporal
 
 __all__ = ["TYPES", "HAND_HAND_TOUCH_M", "BODY_TOUCH_M", "CHEST", "HEAD", "TORSO_JOINTS", "Location",
            "SelfContacts", "posed_points", "part_frame_points", "part_distances", "hand_gap", "locate",
-           "surface_point", "find", "claps"]
+           "surface_point", "find", "clap_weight"]
 
 TYPES: tuple[str, ...] = ("hand_hand", "hand_torso", "hand_head", "forearm_torso")
 HAND_HAND_TOUCH_M = 0.03
@@ -277,26 +277,16 @@ def find(geo: CF.ContactGeometry | None, rotations, *, smoothing_frames: float =
     return SelfContacts(weight, raw, hand, forearm, wrists)
 
 
-def claps(geo: CF.ContactGeometry | None, rotations, *, smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES,
-          hand_touch: float = HAND_HAND_TOUCH_M) -> SelfContacts | None:
-    """The performer's hand–hand contacts alone, as :class:`SelfContacts` (the other kinds'
-    weights zero, no body locations): what :func:`find` gives for them, without measuring the
-    hands against the body (most of its time). None without geometry or without a clap."""
+def clap_weight(geo: CF.ContactGeometry | None, rotations, *, smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES,
+                hand_touch: float = HAND_HAND_TOUCH_M) -> np.ndarray | None:
+    """(T,) the eased weight of the performer's hand–hand contacts, as :func:`find` gives it
+    (``weight[:, arm, 0]``, both arms alike), without measuring the hands against the body (most
+    of :func:`find`'s time). None without geometry or without a clap."""
     q = np.asarray(rotations, dtype=np.float64)
     if geo is None or geo.num_parts == 0 or not geo.point_valid.all(axis=1)[:2].all() or not len(q):
         return None
-    x, world, pos = posed_points(geo, q)
-    clap = hand_gap(x) < hand_touch
-    if not clap.any():
-        return None
-    t = len(q)
-    raw = np.where(clap[:, None], TYPES.index("hand_hand"), -1).repeat(2, axis=1)
-    weight = np.zeros((t, 2, 3))
-    weight[..., 0] = _ease(clap.astype(np.float64), smoothing_frames)[:, None]
-    nowhere = Location(np.full((t, 2), -1), np.zeros((t, 2)), np.zeros((t, 2)), np.zeros((t, 2)))
-    chest_rot = Q.to_matrix(world[:, CHEST])
-    wrists = ((pos[:, list(WRISTS)] - pos[:, CHEST, None]) @ chest_rot) / geo.height
-    return SelfContacts(weight, raw, nowhere, nowhere, wrists)
+    clap = hand_gap(posed_points(geo, q)[0]) < hand_touch
+    return _ease(clap.astype(np.float64), smoothing_frames) if clap.any() else None
 
 
 def _held(joint, height, angle, clear, touching) -> Location:

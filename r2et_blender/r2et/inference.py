@@ -62,7 +62,7 @@ class InferenceSettings:
         (:mod:`..core.performer_body`) for finding the performer's contacts."""
         self.carry_claps = bool(carry_claps)
         """With the checks and the push-out: whether the hands are held together where the
-        performer's touch each other (:func:`..core.self_contacts.claps`,
+        performer's touch each other (:func:`..core.self_contacts.clap_weight`,
         :func:`..core.push_out.hold_together`); ``r2et_no_claps`` turns it off."""
         self.push_margin = DEFAULT_MARGIN_M
         """The push-out's target distance to the body's coarse hulls (metres)."""
@@ -370,9 +370,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         # as one (below), from where they were before the contact step
         from ..core import contact_transfer, self_contacts
 
-        claps = self_contacts.claps(contact_geometry(performer_char), q_copy,
-                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
-        clap_weight = None if claps is None else claps.weight[:, 0, 0]
+        clap_weight = self_contacts.clap_weight(contact_geometry(performer_char), q_copy,
+                                                smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
     step_weight = found = None
     before_arms = q_shape   # the arms before the contact corrections (claps are held from here)
     if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below
@@ -406,9 +405,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
         if clap_weight is not None:
-            held = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
-                                    smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)
-            q_shape = held
+            q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
+                                       smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
