@@ -84,16 +84,19 @@ def test_the_arm_eases_out_and_back(broad_geo):
 class _Settings(r2et_inference.InferenceSettings):
     name = "fake_r2et"
 
-    def __init__(self, push: bool):
+    def __init__(self, push: bool, upper: bool = True):
         self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {},
-                            guard=True, contact_step=True, checks=True, push_out=push, fit_performer=False)
+                            guard=True, contact_step=True, checks=True, push_out=push, fit_performer=False,
+                            push_upper_arms=upper)
 
 
 def test_retarget_pushes_the_shape_intermediate_out_and_keeps_the_semantic_one(broad_character):
     """Through :func:`r2et_inference.retarget`: networks that sink the target's left hand into
     its body, for a performer (a BVH: no body, none fitted) whose pose is the same. With the push-out the arm
     comes out in q^{γ+φ} and so in the result at full strength; q^γ stays the skeleton-aware pose
-    (the balance sliders still go from one to the other); the report says on which frames."""
+    (the balance sliders still go from one to the other); the report says on which frames. The
+    right arm hangs with its upper arm 1.6 cm in the broad body's side, as deep as Copy has it:
+    the upper-arm push leaves it there."""
     target = broad_character.character()
     t = 12
     sunk = pose(1, left_fold=SUNK)[0].astype(np.float32)
@@ -155,3 +158,70 @@ def test_the_guarded_hold_lets_go_where_it_would_sink_a_hand(broad_geo):
     assert (CF.region_distances(broad_geo, blind)[0][:, 1] < -0.015).all()     # the right hand follows in
     guarded = P.hold_together(q, moved, broad_geo.offsets, weight, geo=broad_geo)
     assert np.allclose(guarded, moved) and (CF.region_distances(broad_geo, guarded)[0][:, 1] > 0.0).all()
+
+
+def test_upper_arm_samples_lie_on_the_upper_arms_clear_of_the_body_at_rest(broad_character, broad_geo):
+    from r2et_blender.core import arm_samples
+
+    c = broad_character
+    upper = arm_samples.upper_arm_geometry(broad_geo, c.vertices, c.weights)
+    assert upper.points.shape == (2, CF.POINTS_PER_REGION, 3) and upper.point_valid.all()
+    assert upper.num_parts == broad_geo.num_parts                      # the target's own hulls
+    for r, joint in enumerate(arm_samples.UPPER_ARMS):
+        assert (upper.point_weights[r].argmax(axis=-1) == joint).all()
+        assert (arm_samples.rest_distances(broad_geo, upper.points[r]) >= arm_samples.REST_CLEARANCE_M).all()
+    assert arm_samples.upper_arm_geometry(None, c.vertices, c.weights) is None
+    assert arm_samples.upper_arm_geometry(broad_geo, np.zeros((0, 3)), np.zeros((0, 22))) is None
+
+
+def test_an_upper_arm_in_the_bodys_side_comes_out_by_the_shoulder_and_upper_arm(broad_character, broad_geo):
+    from r2et_blender.core import arm_samples
+
+    c = broad_character
+    upper = arm_samples.upper_arm_geometry(broad_geo, c.vertices, c.weights)
+    q = pose(6, left_fold=0.3, right_fold=HOVER)
+    q[:, skeleton.JOINT_INDEX["LeftArm"]] = Q.from_axis_angle([0.0, 0.0, 1.0], -1.6)   # pressed into the side
+    before = CF.region_distances(upper, q)[0]
+    assert (before[:, 0] < -0.025).all() and (arm_depth(broad_geo, q, 0) > -0.015).all()
+    alone, _ = P.push_out(broad_geo, q, smoothing_frames=0)            # hands and forearms only: barely moves
+    assert (CF.region_distances(upper, alone)[0][:, 0] < -0.015).all()
+    out, report = P.push_out(broad_geo, q, smoothing_frames=0, upper=upper)
+    after = CF.region_distances(upper, out)[0]
+    assert (after[:, 0] > -0.003).all() and (after[:, 0] < 0.02).all()  # to the surface, not beyond
+    assert report.pushed[:, 0].all()
+    assert (arm_depth(broad_geo, out, 0) > -0.003).all()               # the forearm out as well
+    others = [j for j in range(skeleton.NUM_JOINTS) if j not in LEFT + list(skeleton.LIMB_JOINTS["right_arm"])]
+    assert np.array_equal(out[:, others], q[:, others])
+    turned = Q.angle_between(q[:, LEFT], out[:, LEFT])
+    assert turned[:, 1].min() > 0.02 and turned[:, :2].max() < 0.6   # the shoulder and upper arm turned, a little
+
+
+def test_retarget_takes_the_upper_arms_no_deeper_than_its_share_of_copys(broad_character, monkeypatch):
+    """Through :func:`r2et_inference.retarget`, with :data:`push_out.UPPER_SHARE` at ½: both arms
+    hang with their upper arms 1.6 cm in the broad body's side (Copy's pose, and the networks').
+    The push takes the right one out to half of Copy's depth; the left one, whose hand the
+    performer (the broad body itself) rests on its body, stays as it was; without the upper-arm
+    push (``r2et_no_upper``) neither moves."""
+    from r2et_blender.core import arm_samples
+    from test_contact_step import TOUCH
+
+    monkeypatch.setattr(P, "UPPER_SHARE", 0.5)
+    target = broad_character.character()
+    t = 12
+    hanging = pose(t, left_fold=TOUCH)
+    motion = Motion(name="hanging", rotations=hanging, root_positions=np.tile(target.offsets[0], (t, 1)),
+                    fps=30.0, offsets=target.offsets, source=target)
+    geo = CF.geometry(target.offsets, target.vertices, target.weights)
+    upper = arm_samples.upper_arm_geometry(geo, target.vertices, target.weights)
+    copy_depth = CF.region_distances(upper, hanging)[0]
+    assert (copy_depth < -0.012).all()
+    phi = np.zeros((skeleton.NUM_JOINTS, 3))
+    res = r2et_inference.retarget(_Settings(True), motion, target, fixed_networks(hanging[0].astype(np.float32)), phi)
+    after = CF.region_distances(upper, res.info["q_shape"])[0]
+    assert (after[:, 1] > 0.5 * copy_depth[:, 1] - 0.003).all() and (after[:, 1] < 0.005).all()
+    assert res.info["push_out"][:, 1].all()
+    alone = r2et_inference.retarget(_Settings(True, upper=False), motion, target,
+                                    fixed_networks(hanging[0].astype(np.float32)), phi)
+    assert (CF.region_distances(upper, alone.info["q_shape"])[0][:, 1] < -0.012).all()
+    # the touching left arm: only its hand and forearm were pushed, as without the upper-arm push
+    assert np.allclose(res.info["q_shape"][:, LEFT], alone.info["q_shape"][:, LEFT], atol=1e-12)

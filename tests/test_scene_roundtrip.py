@@ -195,3 +195,38 @@ def test_connected_hips_gets_root_motion_on_its_parent(scene30):
     key_writer.write_result(arm, rig, result, action_name="connected", frame_start=1)
     motion, _ = scene_reader.read_motion(arm, rig=rig, fps=30.0, extras=False)
     _compare(motion, result, rig)
+
+
+def test_copy_reads_no_target_body(empty_scene, monkeypatch):
+    """Copy copies rotations onto the skeleton: without the readout it never reads the target's
+    mesh (its skin weights are most of the reading time), so a mesh the target deforms but
+    whose vertex groups were lost does not stop it; R²ET reads the body and names the mesh."""
+    import bpy
+
+    from r2et_blender.blender import key_writer, pipeline, scene_reader
+    from r2et_blender.core.errors import R2ETError
+
+    src, _ = rigs.build_character("ue", "A", with_mesh=False)
+    rig = scene_reader.read_rig(src)
+    key_writer.write_result(src, rig, _random_result(rig, frames=12), action_name="src_motion", frame_start=1)
+    tgt, mesh = rigs.build_character("mixamo", "T", location=(2, 0, 0), resolution=0.5)
+    reads = []
+    real = scene_reader._mesh_arrays
+    monkeypatch.setattr(scene_reader, "_mesh_arrays", lambda ob, r: reads.append(ob.name) or real(ob, r))
+    keyed = pipeline.retarget_objects(src, tgt, method="copy")
+    assert reads == [] and keyed.frames > 0
+    pipeline.retarget_objects(src, tgt, method="copy", readout=True)   # the readout needs the body
+    assert reads == [mesh.name]
+    mesh.vertex_groups.clear()
+    again = pipeline.retarget_objects(src, tgt, method="copy")
+    assert again.frames == keyed.frames
+    from bpy_extras import anim_utils
+
+    def keys(name):
+        action = bpy.data.actions[name]
+        bag = anim_utils.action_get_channelbag_for_slot(action, action.slots[0])
+        return [(fc.data_path, fc.array_index, tuple(k.co)) for fc in bag.fcurves for k in fc.keyframe_points]
+
+    assert keys(keyed.action) == keys(again.action) != []
+    with pytest.raises(R2ETError, match="no skin weights"):
+        pipeline.retarget_objects(src, tgt, method="r2et_wo_gw")

@@ -158,13 +158,16 @@ def retarget_steps(source_obj, target_obj, method: str = "auto", *, fps: float |
     yield Progress("read", motion.num_frames, motion.num_frames)
     # The performer's body, when it has one: R²ET reads its shape and the readout its contacts;
     # Copy alone has no use for it (reading skin weights is most of reading a body).
-    wants_source_body = readout or method_obj.name != "copy"
-    if wants_source_body and scene_reader.skinned_meshes(source_obj) and source_rig.reference == "rest":
+    wants_bodies = readout or method_obj.name != "copy"
+    if wants_bodies and scene_reader.skinned_meshes(source_obj) and source_rig.reference == "rest":
         try:
             motion.source = scene_reader.read_character(source_obj, rig=source_rig)
         except R2ETError:
             motion.source = None
-    character = scene_reader.read_character(target_obj, meshes=meshes, mapping=target_mapping)
+    # The target's body likewise: Copy copies rotations onto the skeleton, so without the readout
+    # it reads the target's skeleton only (its skin weights are most of the stage's time).
+    target_meshes = meshes if wants_bodies else []
+    character = scene_reader.read_character(target_obj, meshes=target_meshes, mapping=target_mapping)
     body_note = _no_body_note(method_obj, character, target_obj)
     yield Progress("bodies")
     t = motion.num_frames

@@ -31,7 +31,13 @@ the target's coarse body hulls):
   short of the margin (all points, not each region's deepest: the deepest changes as the arm
   turns);
 - the rotation the push added is smoothed over time (σ = ``smoothing_frames``) so that an arm
-  eases out of the body and back.
+  eases out of the body and back;
+- the upper arm (:mod:`.arm_samples`): its samples, moved by the clavicle and the upper arm only,
+  must be no deeper in the body's side than Copy has them (``upper_reference``: the default
+  guarantee, no arm deeper than Copy), except where the performer's hand touches its body or its
+  other hand (there an arm resting on the body is the pose). Taking them all the way out, or to
+  half of Copy's depth, cost more of the motion's meaning than it gained (the figures are in
+  ``docs/training.md``).
 
 Where the performer's hands touch each other (a clap, folded arms), :func:`hold_together` then
 moves the two hands as one, by a shared displacement from where they were before the contact
@@ -57,7 +63,7 @@ from . import quaternion as Q
 from . import skeleton, temporal
 from .contact_pull import distance_jacobian
 
-__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
+__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "UPPER_MARGIN_M", "UPPER_SHARE", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
            "summary"]
 
 ARMS: tuple[tuple[str, tuple[int, int]], ...] = (
@@ -71,6 +77,17 @@ the smoothing over time and the blend with q^γ leave it near the surface rather
 SMOOTHING_S = 0.1
 """σ (seconds) of the Gaussian that eases the push over time (:func:`push_out` takes frames)."""
 _WRISTS = (skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"])
+UPPER_MARGIN_M = 0.0
+"""How far outside the hulls the push takes the upper arms' samples (:func:`push_out`'s
+``upper``): to the surface, no farther: an upper arm rests against the side of a bulky body."""
+KEEP_HANDS = 0.0
+"""The push-out's ``keep_hands`` weight in :func:`..r2et.inference.retarget`."""
+UPPER_TOUCHING = True
+"""Whether :func:`..r2et.inference.retarget` leaves the upper arm alone where the performer's
+hand touches its body or its other hand."""
+UPPER_SHARE = 1.0
+"""The share of Copy's depth that :func:`..r2et.inference.retarget` lets the push-out leave an
+upper arm in the body's side (1: no deeper than Copy had it)."""
 DEFAULT_SMOOTHING_FRAMES = 1.5
 """σ (frames) when :func:`push_out` is called without one; :func:`..r2et.inference.retarget`
 passes :data:`SMOOTHING_S` at the motion's rate."""
@@ -95,11 +112,22 @@ class PushReport:
 
 def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = DEFAULT_MARGIN_M,
              iterations: int = 20, damping: float = 1e-3, max_angle: float = 0.3, tolerance: float = 0.002,
-             smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES) -> tuple[np.ndarray, PushReport]:
+             smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES, upper: CF.ContactGeometry | None = None,
+             upper_margin: float = UPPER_MARGIN_M, upper_reference=None,
+             upper_share: float = 1.0, keep_hands: float = 0.0, upper_active=None) -> tuple[np.ndarray, PushReport]:
     """``q`` (T, 22, 4) with each arm whose hand or forearm lies inside the target's body rotated
     out of it by the least rotation of its chain (module docstring). ``geo``: the target's contact
     geometry (None: unchanged); ``active`` (T, 2) bool: the frames and arms the push may move
-    (None: all). Returns (rotations, report); the input is not modified."""
+    (None: all); ``upper``: the upper arms' samples (:func:`.arm_samples.upper_arm_geometry`;
+    None: hands and forearms only), which must stay ``upper_margin`` outside the body (moved by
+    the clavicle and the upper arm only: the forearm does not carry them) or, with
+    ``upper_reference`` (T, 2, K) (each sample's distance in a reference pose, e.g. Copy's), no
+    deeper than ``upper_share`` of the reference's depth. ``keep_hands``: the weight (against
+    1 for a constraint, per metre) of keeping each wrist where it was, so that among the
+    rotations that take an arm out the push prefers those that leave the hand in place (the
+    elbow swung out, the shoulder raised) over turning the whole arm. ``upper_active`` (T, 2)
+    bool: the frames and arms whose upper arm the push may move (None: all). Returns (rotations,
+    report); the input is not modified."""
     q = np.array(q, dtype=np.float64)
     t = q.shape[0]
     none = PushReport(np.zeros((t, 2), dtype=bool), np.zeros((t, 2)))
@@ -108,7 +136,17 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     allowed = np.ones((t, 2), dtype=bool) if active is None else np.asarray(active, dtype=bool)
     dist = CF.region_distances(geo, q)[0]
     inside = np.stack([np.minimum(dist[:, a], dist[:, b]) for _, (a, b) in ARMS], axis=-1)
-    need = allowed & (inside < margin)
+    short = inside - margin                                            # (T, 2) < 0: a constraint violated
+    if upper is not None:
+        want_upper = np.full((t, 2, upper.points.shape[1]), float(upper_margin))
+        if upper_reference is not None:
+            ref = np.asarray(upper_reference, dtype=np.float64)
+            want_upper = np.minimum(want_upper, np.where(np.isfinite(ref), float(upper_share) * ref, upper_margin))
+        if upper_active is not None:   # frames and arms where the upper arm is left as it is
+            want_upper = np.where(np.asarray(upper_active, dtype=bool)[..., None], want_upper, -np.inf)
+        du = CF.point_distances(upper, q)[0]
+        short = np.minimum(short, np.where(np.isfinite(du), du - want_upper, np.inf).min(axis=-1))
+    need = allowed & (short < 0)
     depth = np.where(need, np.maximum(-inside, 0.0), 0.0)
     rows = np.flatnonzero(need.any(axis=-1))
     if not len(rows):
@@ -116,6 +154,7 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     before = q[rows].copy()
     cur = before.copy()
     zero = np.zeros((len(rows), 3))
+    wrists0 = kinematics.forward_kinematics(before, geo.offsets, root_position=zero)[1][:, list(_WRISTS)]
     up = np.array([0.0, 1.0, 0.0])
     open_ = np.ones(len(rows), dtype=bool)
     for _ in range(max(0, int(iterations))):
@@ -124,19 +163,29 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
             break
         c = cur[sub]
         d, point, part = CF.point_distances(geo, c)                                     # (S, R, K), …
+        if upper is not None:
+            du, pu, partu = CF.point_distances(upper, c)                                  # (S, 2, K), …
         world, pos = kinematics.forward_kinematics(c, geo.offsets, root_position=zero[sub])
         li = np.arange(len(sub))[:, None]
         still = np.zeros(len(sub), dtype=bool)
         for k, (limb, regions) in enumerate(ARMS):
             joints = list(skeleton.LIMB_JOINTS[limb])
             dr = d[:, list(regions)].reshape(len(sub), -1)                                # (S, 2K)
-            err = np.where(need[rows[sub], k, None] & np.isfinite(dr) & (dr < margin), margin - dr, 0.0)
+            pts = point[:, list(regions)].reshape(len(sub), -1, 3)                          # (S, 2K, 3)
+            pj = geo.part_joints[part[:, list(regions)].reshape(len(sub), -1)]             # (S, 2K) each point's part joint
+            want = np.full(dr.shape, margin)
+            carried = np.ones((dr.shape[-1], len(joints)))                                # which joints move each point
+            if upper is not None:   # the upper arm's samples: the forearm does not move them
+                dr = np.concatenate([dr, du[:, k]], axis=-1)
+                pts = np.concatenate([pts, pu[:, k]], axis=1)
+                pj = np.concatenate([pj, upper.part_joints[partu[:, k]]], axis=-1)
+                want = np.concatenate([want, want_upper[rows[sub], k]], axis=-1)
+                carried = np.concatenate([carried, np.tile([1.0, 1.0, 0.0], (du.shape[-1], 1))])
+            err = np.where(need[rows[sub], k, None] & np.isfinite(dr) & (dr < want), want - dr, 0.0)
             bad = (err > tolerance).any(axis=-1)
             still |= bad
             if not bad.any():
                 continue
-            pts = point[:, list(regions)].reshape(len(sub), -1, 3)                          # (S, 2K, 3)
-            pj = geo.part_joints[part[:, list(regions)].reshape(len(sub), -1)]             # (S, 2K) each point's part joint
             # the way out: away from the part's own axis (its joint's up direction), across it;
             # the same for every part of the torso, so a point leaving one part does not enter
             # the next (following the nearest face's normal did, and swung the arm back and forth)
@@ -144,8 +193,19 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
             r = pts - pos[li, pj]
             across = r - (r * axis).sum(-1, keepdims=True) * axis
             out_dir = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
-            jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)  # (S, 2K, 3, 3)
-            jac = jac.reshape(len(sub), pts.shape[1], -1) * (err != 0)[..., None]         # (S, 2K, 9)
+            jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)  # (S, N, 3, 3)
+            jac = (jac * carried[:, :, None]).reshape(len(sub), pts.shape[1], -1) * (err != 0)[..., None]  # (S, N, 9)
+            if keep_hands > 0:   # rows that keep the wrist where it was: μ J_w Δθ = μ (x₀ − x),
+                # on the frames where only the upper arm is inside (a hand or forearm inside must move)
+                free = ~(err[:, :2 * CF.POINTS_PER_REGION] > 0).any(axis=-1)             # (S,)
+                wrist = _WRISTS[k]
+                rot = Q.to_matrix(world[:, joints])                                        # (S, 3, 3, 3)
+                lever = pos[:, wrist, None, :] - pos[:, joints]                            # (S, 3, 3)
+                jw = -np.einsum("sjab,sjbc->sajc", _skew(lever), rot).reshape(len(sub), 3, -1)  # (S, 3, 9)
+                mu = keep_hands * free[:, None]
+                jac = np.concatenate([jac, mu[..., None] * jw], axis=1)
+                back = mu * (wrists0[sub, k] - pos[:, wrist])
+                err = np.concatenate([err, back], axis=-1)
             jt = np.swapaxes(jac, -1, -2)
             step = np.linalg.solve(jt @ jac + damping * np.eye(jac.shape[-1]), (jt @ err[..., None]))[..., 0]
             step = step.reshape(len(sub), len(joints), 3) * bad[:, None, None] * OVER_RELAXATION
@@ -161,6 +221,13 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     arms = [j for limb, _ in ARMS for j in skeleton.LIMB_JOINTS[limb]]
     out[:, arms] = Q.normalize(Q.multiply(q[:, arms], added[:, arms]))
     return out, PushReport(need, depth)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices [v]× of (..., 3) vectors: [v]× u = v × u."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    o = np.zeros_like(x)
+    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
 
 
 HOLD_TOLERANCE_M = 0.01

@@ -45,7 +45,7 @@ class InferenceSettings:
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
                        checks: bool = True, push_out: bool = True, fit_performer: bool = True,
-                       carry_claps: bool = True) -> None:
+                       carry_claps: bool = True, push_upper_arms: bool = True) -> None:
         from ..core.contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
         from ..core.push_out import DEFAULT_MARGIN_M
 
@@ -64,6 +64,9 @@ class InferenceSettings:
         """With the checks and the push-out: whether the hands are held together where the
         performer's touch each other (:func:`..core.self_contacts.clap_weight`,
         :func:`..core.push_out.hold_together`); ``r2et_no_claps`` turns it off."""
+        self.push_upper_arms = bool(push_upper_arms)
+        """With the push-out: whether it also takes the upper arms out of the body's side
+        (:mod:`..core.arm_samples`); ``r2et_no_upper`` turns it off."""
         self.push_margin = DEFAULT_MARGIN_M
         """The push-out's target distance to the body's coarse hulls (metres)."""
         self.guard_tolerance = DEFAULT_TOLERANCE_M
@@ -160,6 +163,24 @@ def contact_geometry(character: Character):
         if len(_GEOMETRY_CACHE) >= 8:
             _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
         hit = _GEOMETRY_CACHE[key] = (geo, arrays)
+    return hit[0]
+
+
+def upper_arm_geometry(character: Character):
+    """The character's upper-arm samples (:func:`..core.arm_samples.upper_arm_geometry`; None
+    without a mesh), cached with its contact geometry."""
+    geo = contact_geometry(character)
+    if geo is None:
+        return None
+    key = ("upper",) + tuple(id(a) for a in (character.vertices, character.weights, character.offsets))
+    hit = _GEOMETRY_CACHE.get(key)
+    if hit is None:
+        from ..core.arm_samples import upper_arm_geometry as build
+
+        if len(_GEOMETRY_CACHE) >= 8:
+            _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
+        arrays = (character.vertices, character.weights, character.offsets)
+        hit = _GEOMETRY_CACHE[key] = (build(geo, character.vertices, character.weights), arrays)
     return hit[0]
 
 
@@ -402,8 +423,19 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     if pushing:   # last of the arms' corrections: no hand or forearm left inside the body
         from ..core import push_out as PO
 
+        upper = upper_arm_geometry(character) if bool(getattr(method, "push_upper_arms", True)) else None
+        # the upper arms: no deeper in the body's side than Copy had them (by PO.UPPER_SHARE of it)
+        upper_ref = None if upper is None else CF.point_distances(upper, q_copy)[0]
+        upper_active = None
+        if upper is not None and PO.UPPER_TOUCHING and source_dist is not None:
+            touching = np.asarray(source_dist)[:, :2] < residual_checks.TOUCH_M
+            if clap_weight is not None:
+                touching |= (np.asarray(clap_weight) > 0)[:, None]
+            upper_active = ~touching
         q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
-                                           smoothing_frames=PO.SMOOTHING_S * float(motion.fps))
+                                           smoothing_frames=PO.SMOOTHING_S * float(motion.fps), upper=upper,
+                                           upper_reference=upper_ref, upper_share=PO.UPPER_SHARE,
+                                           keep_hands=PO.KEEP_HANDS, upper_active=upper_active)
         if clap_weight is not None:
             q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
                                        smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)

@@ -134,9 +134,10 @@ class Attention(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         n, t, d = x.shape
         q, k, v = self.qkv(x).reshape(n, t, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        attn = torch.softmax((q @ k.transpose(-1, -2)) * self.scale, dim=-1)  # (N, heads, t, t)
-        out = (attn @ v).transpose(1, 2).reshape(n, t, d)
-        return self.drop(self.proj(out))
+        # softmax(q kᵀ · scale) v in one fused kernel (the same function as the literal
+        # products and softmax, without their (N, heads, t, t) temporaries and copies)
+        out = F.scaled_dot_product_attention(q, k, v, scale=self.scale)            # (N, heads, t, d/h)
+        return self.drop(self.proj(out.transpose(1, 2).reshape(n, t, d)))
 
 
 class TransformerBlock(nn.Module):

@@ -45,6 +45,9 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
     ("r2et_no_claps", "R²ET w/o clap hold",
      "full R²ET that lets the push-out take each hand out of the body its own way where the performer's hands "
      "touch each other (claps and folded arms come apart more often)", {"carry_claps": False}),
+    ("r2et_no_upper", "R²ET w/o upper-arm push",
+     "full R²ET whose push-out takes only the hands and forearms out of the body, not the upper arms that sink "
+     "into the side of a bulky body", {"push_upper_arms": False}),
     ("r2et_no_checks", "R²ET w/o checks",
      "full R²ET without the do-no-harm checks (every residual of the networks on every frame)", {"checks": False}),
 )
