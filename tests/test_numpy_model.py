@@ -32,6 +32,10 @@ from r2et_blender.core.types import Character, Motion  # noqa: E402
 
 J = S.NUM_JOINTS
 TOL = 1e-5
+PUSH_TOL = 1e-4
+"""For what the push-out moved (q^{γ+φ} and the result): its iterations stop where every sample
+point is within 2 mm of its target and it has an active set of points, so the backends' 1e-7
+difference can end one frame's steps in another place (4e-5 seen on the random poses here)."""
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -293,13 +297,13 @@ def test_method_matches_torch_method(cpu_model):
         ref = R2ETMethod(model, chunk_frames=8, **kwargs).retarget(motion, character)
         res = NumpyR2ETMethod(net, chunk_frames=7, **kwargs).retarget(motion, character)
         assert (res.method, res.fps) == (ref.method, ref.fps)
-        assert np.abs(res.rotations - ref.rotations).max() < TOL
+        assert np.abs(res.rotations - ref.rotations).max() < PUSH_TOL
         assert np.allclose(np.linalg.norm(res.rotations, axis=-1), 1.0, atol=1e-12)
         assert np.array_equal(res.root_positions, ref.root_positions)
         assert set(res.extra_rotations) == set(ref.extra_rotations) == {"LeftHandIndex1"}
         for key in ("q_sem", "q_shape", "w"):
             assert res.info[key].shape == ref.info[key].shape
-            assert np.abs(res.info[key] - ref.info[key]).max() < TOL, key
+            assert np.abs(res.info[key] - ref.info[key]).max() < (PUSH_TOL if key == "q_shape" else TOL), key
         for key in ("q_copy", "phi_A", "phi_B"):
             assert np.allclose(res.info[key], ref.info[key], atol=1e-12), key
         for key in ("root_scale", "strength", "joint_weights", "joint_modes"):

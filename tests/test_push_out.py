@@ -199,29 +199,38 @@ def test_an_upper_arm_in_the_bodys_side_comes_out_by_the_shoulder_and_upper_arm(
 def test_retarget_takes_the_upper_arms_no_deeper_than_its_share_of_copys(broad_character, monkeypatch):
     """Through :func:`r2et_inference.retarget`, with :data:`push_out.UPPER_SHARE` at ½: both arms
     hang with their upper arms 1.6 cm in the broad body's side (Copy's pose, and the networks').
-    The push takes the right one out to half of Copy's depth; the left one, whose hand the
-    performer (the broad body itself) rests on its body, stays as it was; without the upper-arm
-    push (``r2et_no_upper``) neither moves."""
+    The push takes them out to half of Copy's depth, holding the wrists (by the elbow and the
+    shoulder: the hands move less than with ``KEEP_HANDS`` 0); without the upper-arm push
+    (``r2et_no_upper``) neither moves. At the default share (1) Copy's depth is already allowed."""
     from r2et_blender.core import arm_samples
-    from test_contact_step import TOUCH
 
-    monkeypatch.setattr(P, "UPPER_SHARE", 0.5)
     target = broad_character.character()
     t = 12
-    hanging = pose(t, left_fold=TOUCH)
+    hanging = pose(t, left_fold=0.3, right_fold=0.3)
     motion = Motion(name="hanging", rotations=hanging, root_positions=np.tile(target.offsets[0], (t, 1)),
-                    fps=30.0, offsets=target.offsets, source=target)
+                    fps=30.0, offsets=target.offsets)
     geo = CF.geometry(target.offsets, target.vertices, target.weights)
     upper = arm_samples.upper_arm_geometry(geo, target.vertices, target.weights)
     copy_depth = CF.region_distances(upper, hanging)[0]
     assert (copy_depth < -0.012).all()
     phi = np.zeros((skeleton.NUM_JOINTS, 3))
-    res = r2et_inference.retarget(_Settings(True), motion, target, fixed_networks(hanging[0].astype(np.float32)), phi)
+    nets = fixed_networks(hanging[0].astype(np.float32))
+    default = r2et_inference.retarget(_Settings(True), motion, target, nets, phi)
+    assert not default.info["push_out"].any()
+    monkeypatch.setattr(P, "UPPER_SHARE", 0.5)
+    res = r2et_inference.retarget(_Settings(True), motion, target, nets, phi)
     after = CF.region_distances(upper, res.info["q_shape"])[0]
-    assert (after[:, 1] > 0.5 * copy_depth[:, 1] - 0.003).all() and (after[:, 1] < 0.005).all()
-    assert res.info["push_out"][:, 1].all()
-    alone = r2et_inference.retarget(_Settings(True, upper=False), motion, target,
-                                    fixed_networks(hanging[0].astype(np.float32)), phi)
-    assert (CF.region_distances(upper, alone.info["q_shape"])[0][:, 1] < -0.012).all()
-    # the touching left arm: only its hand and forearm were pushed, as without the upper-arm push
-    assert np.allclose(res.info["q_shape"][:, LEFT], alone.info["q_shape"][:, LEFT], atol=1e-12)
+    assert (after > 0.5 * copy_depth - 0.003).all() and (after < 0.005).all()
+    assert res.info["push_out"].all()
+    alone = r2et_inference.retarget(_Settings(True, upper=False), motion, target, nets, phi)
+    assert np.allclose(CF.region_distances(upper, alone.info["q_shape"])[0], copy_depth, atol=1e-9)
+    monkeypatch.setattr(P, "KEEP_HANDS", 0.0)
+    swung = r2et_inference.retarget(_Settings(True), motion, target, nets, phi)
+    assert (CF.region_distances(upper, swung.info["q_shape"])[0] > 0.5 * copy_depth - 0.003).all()
+    wrists = [skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"]]
+
+    def moved(q):
+        return np.linalg.norm(kinematics.forward_kinematics(q, target.offsets)[1][:, wrists]
+                              - kinematics.forward_kinematics(hanging, target.offsets)[1][:, wrists], axis=-1)
+
+    assert (moved(res.info["q_shape"]) < 0.6 * moved(swung.info["q_shape"])).all()

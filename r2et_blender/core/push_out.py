@@ -33,11 +33,12 @@ the target's coarse body hulls):
 - the rotation the push added is smoothed over time (σ = ``smoothing_frames``) so that an arm
   eases out of the body and back;
 - the upper arm (:mod:`.arm_samples`): its samples, moved by the clavicle and the upper arm only,
-  must be no deeper in the body's side than Copy has them (``upper_reference``: the default
-  guarantee, no arm deeper than Copy), except where the performer's hand touches its body or its
-  other hand (there an arm resting on the body is the pose). Taking them all the way out, or to
-  half of Copy's depth, cost more of the motion's meaning than it gained (the figures are in
-  ``docs/training.md``).
+  must be no deeper in the body's side than Copy has them (``upper_reference``: the guarantee
+  that no arm ends deeper in the body than Copy had it, for the upper arm as well), and where
+  only the upper arm is inside, the wrist is held where it was (``keep_hands``), so the elbow and
+  the shoulder take the arm out rather than a swing of the whole arm. Taking them all the way
+  out, or to half of Copy's depth, cost more of the motion's meaning than it gained (the figures
+  are in ``docs/training.md``).
 
 Where the performer's hands touch each other (a clap, folded arms), :func:`hold_together` then
 moves the two hands as one, by a shared displacement from where they were before the contact
@@ -63,7 +64,7 @@ from . import quaternion as Q
 from . import skeleton, temporal
 from .contact_pull import distance_jacobian
 
-__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "UPPER_MARGIN_M", "UPPER_SHARE", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
+__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "UPPER_MARGIN_M", "UPPER_SHARE", "KEEP_HANDS", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
            "summary"]
 
 ARMS: tuple[tuple[str, tuple[int, int]], ...] = (
@@ -80,14 +81,16 @@ _WRISTS = (skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"])
 UPPER_MARGIN_M = 0.0
 """How far outside the hulls the push takes the upper arms' samples (:func:`push_out`'s
 ``upper``): to the surface, no farther: an upper arm rests against the side of a bulky body."""
-KEEP_HANDS = 0.0
-"""The push-out's ``keep_hands`` weight in :func:`..r2et.inference.retarget`."""
-UPPER_TOUCHING = True
-"""Whether :func:`..r2et.inference.retarget` leaves the upper arm alone where the performer's
-hand touches its body or its other hand."""
+KEEP_HANDS = 1.0
+"""The push-out's ``keep_hands`` weight in :func:`..r2et.inference.retarget`: keeping a hand
+1 cm from where it was weighs as much as 1 cm of a sample point's depth, so an upper arm comes
+out of the body's side by the elbow and the shoulder more than by swinging the hand away (on the
+validation benchmark: contact error 0.52× Copy's against 0.74× with the hand free, claps kept
+86 % against 84 %)."""
 UPPER_SHARE = 1.0
 """The share of Copy's depth that :func:`..r2et.inference.retarget` lets the push-out leave an
-upper arm in the body's side (1: no deeper than Copy had it)."""
+upper arm in the body's side: 1, no deeper than Copy had it (less cost the motion's joint
+distances more than the penetration it removed: ``docs/training.md``)."""
 DEFAULT_SMOOTHING_FRAMES = 1.5
 """σ (frames) when :func:`push_out` is called without one; :func:`..r2et.inference.retarget`
 passes :data:`SMOOTHING_S` at the motion's rate."""
@@ -114,7 +117,7 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
              iterations: int = 20, damping: float = 1e-3, max_angle: float = 0.3, tolerance: float = 0.002,
              smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES, upper: CF.ContactGeometry | None = None,
              upper_margin: float = UPPER_MARGIN_M, upper_reference=None,
-             upper_share: float = 1.0, keep_hands: float = 0.0, upper_active=None) -> tuple[np.ndarray, PushReport]:
+             upper_share: float = 1.0, keep_hands: float = 0.0) -> tuple[np.ndarray, PushReport]:
     """``q`` (T, 22, 4) with each arm whose hand or forearm lies inside the target's body rotated
     out of it by the least rotation of its chain (module docstring). ``geo``: the target's contact
     geometry (None: unchanged); ``active`` (T, 2) bool: the frames and arms the push may move
@@ -125,8 +128,8 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     deeper than ``upper_share`` of the reference's depth. ``keep_hands``: the weight (against
     1 for a constraint, per metre) of keeping each wrist where it was, so that among the
     rotations that take an arm out the push prefers those that leave the hand in place (the
-    elbow swung out, the shoulder raised) over turning the whole arm. ``upper_active`` (T, 2)
-    bool: the frames and arms whose upper arm the push may move (None: all). Returns (rotations,
+    elbow swung out, the shoulder raised) over turning the whole arm (only on the frames where
+    the arm's hand and forearm are out: one inside must move). Returns (rotations,
     report); the input is not modified."""
     q = np.array(q, dtype=np.float64)
     t = q.shape[0]
@@ -142,8 +145,6 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
         if upper_reference is not None:
             ref = np.asarray(upper_reference, dtype=np.float64)
             want_upper = np.minimum(want_upper, np.where(np.isfinite(ref), float(upper_share) * ref, upper_margin))
-        if upper_active is not None:   # frames and arms where the upper arm is left as it is
-            want_upper = np.where(np.asarray(upper_active, dtype=bool)[..., None], want_upper, -np.inf)
         du = CF.point_distances(upper, q)[0]
         short = np.minimum(short, np.where(np.isfinite(du), du - want_upper, np.inf).min(axis=-1))
     need = allowed & (short < 0)

@@ -424,18 +424,12 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         from ..core import push_out as PO
 
         upper = upper_arm_geometry(character) if bool(getattr(method, "push_upper_arms", True)) else None
-        # the upper arms: no deeper in the body's side than Copy had them (by PO.UPPER_SHARE of it)
+        # the upper arms: no deeper in the body's side than Copy had them (PO.UPPER_SHARE of its depth)
         upper_ref = None if upper is None else CF.point_distances(upper, q_copy)[0]
-        upper_active = None
-        if upper is not None and PO.UPPER_TOUCHING and source_dist is not None:
-            touching = np.asarray(source_dist)[:, :2] < residual_checks.TOUCH_M
-            if clap_weight is not None:
-                touching |= (np.asarray(clap_weight) > 0)[:, None]
-            upper_active = ~touching
         q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps), upper=upper,
                                            upper_reference=upper_ref, upper_share=PO.UPPER_SHARE,
-                                           keep_hands=PO.KEEP_HANDS, upper_active=upper_active)
+                                           keep_hands=PO.KEEP_HANDS)
         if clap_weight is not None:
             q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
                                        smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)
