@@ -234,3 +234,27 @@ def test_retarget_takes_the_upper_arms_no_deeper_than_its_share_of_copys(broad_c
                               - kinematics.forward_kinematics(hanging, target.offsets)[1][:, wrists], axis=-1)
 
     assert (moved(res.info["q_shape"]) < 0.6 * moved(swung.info["q_shape"])).all()
+
+
+def test_a_clap_in_the_body_is_pushed_out_as_one(broad_geo):
+    """Hands together in front of the broad body's belly, sunk in it. Pushed each its own way they come apart; with ``together`` (the performer claps)
+    both arms are solved as one system that keeps the wrists' offset, so they come out of the
+    body still together; frames with weight 0 are pushed as before."""
+    from r2et_blender.core import contact_transfer as CT
+    from r2et_blender.core import self_contacts as SC
+
+    t = 6
+    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
+    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.03, -0.05, 0.12], (t, 1)))
+    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.03, -0.05, 0.12], (t, 1)))
+    gap = lambda r: SC.hand_gap(SC.posed_points(broad_geo, r)[0])  # noqa: E731
+    assert (gap(q) < 0.02).all() and (CF.region_distances(broad_geo, q)[0][:, :2] < -0.005).all()
+    apart, _ = P.push_out(broad_geo, q, smoothing_frames=0)
+    weight = np.array([0.0, 1.0, 1.0, 1.0, 1.0, 0.0])
+    joined, report = P.push_out(broad_geo, q, smoothing_frames=0, together=weight)
+    assert np.allclose(joined[[0, 5]], apart[[0, 5]], atol=1e-12)
+    assert (gap(apart)[1:5] > gap(q)[1:5] + 0.01).all()
+    assert (gap(joined)[1:5] < gap(q)[1:5] + 0.005).all()                 # still together
+    d = CF.region_distances(broad_geo, joined)[0][1:5]
+    assert (d[:, :2] > -0.003).all() and (d[:, 2:] > -0.003).all()       # and out of the body
+    assert report.pushed[1:5].all()

@@ -64,7 +64,7 @@ from . import quaternion as Q
 from . import skeleton, temporal
 from .contact_pull import distance_jacobian
 
-__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "UPPER_MARGIN_M", "UPPER_SHARE", "KEEP_HANDS", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
+__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "UPPER_MARGIN_M", "UPPER_SHARE", "KEEP_HANDS", "HOLD_WEIGHT", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
            "summary"]
 
 ARMS: tuple[tuple[str, tuple[int, int]], ...] = (
@@ -81,6 +81,9 @@ _WRISTS = (skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"])
 UPPER_MARGIN_M = 0.0
 """How far outside the hulls the push takes the upper arms' samples (:func:`push_out`'s
 ``upper``): to the surface, no farther: an upper arm rests against the side of a bulky body."""
+HOLD_WEIGHT = 3.0
+"""The weight (per metre, against 1 for a constraint) with which :func:`push_out`'s ``together``
+keeps the wrists' offset from each other on clap frames."""
 KEEP_HANDS = 1.0
 """The push-out's ``keep_hands`` weight in :func:`..r2et.inference.retarget`: keeping a hand
 1 cm from where it was weighs as much as 1 cm of a sample point's depth, so an upper arm comes
@@ -117,7 +120,8 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
              iterations: int = 20, damping: float = 1e-3, max_angle: float = 0.3, tolerance: float = 0.002,
              smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES, upper: CF.ContactGeometry | None = None,
              upper_margin: float = UPPER_MARGIN_M, upper_reference=None,
-             upper_share: float = 1.0, keep_hands: float = 0.0) -> tuple[np.ndarray, PushReport]:
+             upper_share: float = 1.0, keep_hands: float = 0.0, together=None,
+             hold_weight: float = HOLD_WEIGHT) -> tuple[np.ndarray, PushReport]:
     """``q`` (T, 22, 4) with each arm whose hand or forearm lies inside the target's body rotated
     out of it by the least rotation of its chain (module docstring). ``geo``: the target's contact
     geometry (None: unchanged); ``active`` (T, 2) bool: the frames and arms the push may move
@@ -129,8 +133,11 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     1 for a constraint, per metre) of keeping each wrist where it was, so that among the
     rotations that take an arm out the push prefers those that leave the hand in place (the
     elbow swung out, the shoulder raised) over turning the whole arm (only on the frames where
-    the arm's hand and forearm are out: one inside must move). Returns (rotations,
-    report); the input is not modified."""
+    the arm's hand and forearm are out: one inside must move). ``together`` (T,) in [0, 1]: where
+    the performer's hands touch each other, both arms are solved as one system that also keeps
+    the wrists' offset from each other (weight ``hold_weight`` × together per metre), so a clap
+    in front of a bulky body comes out of it together. Returns (rotations, report); the input is
+    not modified."""
     q = np.array(q, dtype=np.float64)
     t = q.shape[0]
     none = PushReport(np.zeros((t, 2), dtype=bool), np.zeros((t, 2)))
@@ -148,6 +155,8 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
         du = CF.point_distances(upper, q)[0]
         short = np.minimum(short, np.where(np.isfinite(du), du - want_upper, np.inf).min(axis=-1))
     need = allowed & (short < 0)
+    if together is not None:   # a clap: where one arm must move, both may (the other follows)
+        need |= allowed & ((np.asarray(together) > 0) & need.any(axis=-1))[:, None]
     depth = np.where(need, np.maximum(-inside, 0.0), 0.0)
     rows = np.flatnonzero(need.any(axis=-1))
     if not len(rows):
@@ -156,64 +165,51 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     cur = before.copy()
     zero = np.zeros((len(rows), 3))
     wrists0 = kinematics.forward_kinematics(before, geo.offsets, root_position=zero)[1][:, list(_WRISTS)]
-    up = np.array([0.0, 1.0, 0.0])
     open_ = np.ones(len(rows), dtype=bool)
+    held = np.zeros(len(rows)) if together is None else \
+        np.clip(np.asarray(together, dtype=np.float64), 0.0, 1.0)[rows] * float(hold_weight)
     for _ in range(max(0, int(iterations))):
         sub = np.flatnonzero(open_)          # the frames with a region still inside
         if not len(sub):
             break
         c = cur[sub]
         d, point, part = CF.point_distances(geo, c)                                     # (S, R, K), …
+        measured = [(d, point, part)]
         if upper is not None:
-            du, pu, partu = CF.point_distances(upper, c)                                  # (S, 2, K), …
+            measured.append(CF.point_distances(upper, c))                                 # (S, 2, K), …
         world, pos = kinematics.forward_kinematics(c, geo.offsets, root_position=zero[sub])
-        li = np.arange(len(sub))[:, None]
-        still = np.zeros(len(sub), dtype=bool)
-        for k, (limb, regions) in enumerate(ARMS):
-            joints = list(skeleton.LIMB_JOINTS[limb])
-            dr = d[:, list(regions)].reshape(len(sub), -1)                                # (S, 2K)
-            pts = point[:, list(regions)].reshape(len(sub), -1, 3)                          # (S, 2K, 3)
-            pj = geo.part_joints[part[:, list(regions)].reshape(len(sub), -1)]             # (S, 2K) each point's part joint
-            want = np.full(dr.shape, margin)
-            carried = np.ones((dr.shape[-1], len(joints)))                                # which joints move each point
-            if upper is not None:   # the upper arm's samples: the forearm does not move them
-                dr = np.concatenate([dr, du[:, k]], axis=-1)
-                pts = np.concatenate([pts, pu[:, k]], axis=1)
-                pj = np.concatenate([pj, upper.part_joints[partu[:, k]]], axis=-1)
-                want = np.concatenate([want, want_upper[rows[sub], k]], axis=-1)
-                carried = np.concatenate([carried, np.tile([1.0, 1.0, 0.0], (du.shape[-1], 1))])
-            err = np.where(need[rows[sub], k, None] & np.isfinite(dr) & (dr < want), want - dr, 0.0)
-            bad = (err > tolerance).any(axis=-1)
-            still |= bad
-            if not bad.any():
-                continue
-            # the way out: away from the part's own axis (its joint's up direction), across it;
-            # the same for every part of the torso, so a point leaving one part does not enter
-            # the next (following the nearest face's normal did, and swung the arm back and forth)
-            axis = Q.rotate(world[li, pj], up)                                             # (S, 2K, 3)
-            r = pts - pos[li, pj]
-            across = r - (r * axis).sum(-1, keepdims=True) * axis
-            out_dir = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
-            jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)  # (S, N, 3, 3)
-            jac = (jac * carried[:, :, None]).reshape(len(sub), pts.shape[1], -1) * (err != 0)[..., None]  # (S, N, 9)
+        systems = [_arm_system(k, geo, upper, measured, world, pos, need[rows[sub], k], margin,
+                               None if upper is None else want_upper[rows[sub], k], tolerance)
+                   for k in range(len(ARMS))]
+        bad = np.stack([s_[2] for s_ in systems], axis=-1)                                # (S, 2)
+        pair = (held[sub] > 0) & bad.any(axis=-1)       # clap frames: both arms solved as one
+        steps = []
+        for k, (jac, err, _bad, jw, wrist) in enumerate(systems):
             if keep_hands > 0:   # rows that keep the wrist where it was: μ J_w Δθ = μ (x₀ − x),
-                # on the frames where only the upper arm is inside (a hand or forearm inside must move)
-                free = ~(err[:, :2 * CF.POINTS_PER_REGION] > 0).any(axis=-1)             # (S,)
-                wrist = _WRISTS[k]
-                rot = Q.to_matrix(world[:, joints])                                        # (S, 3, 3, 3)
-                lever = pos[:, wrist, None, :] - pos[:, joints]                            # (S, 3, 3)
-                jw = -np.einsum("sjab,sjbc->sajc", _skew(lever), rot).reshape(len(sub), 3, -1)  # (S, 3, 9)
+                # where only the upper arm is inside (a hand or forearm inside must move)
+                free = ~(err[:, :2 * CF.POINTS_PER_REGION] > 0).any(axis=-1) & ~pair       # (S,)
                 mu = keep_hands * free[:, None]
                 jac = np.concatenate([jac, mu[..., None] * jw], axis=1)
-                back = mu * (wrists0[sub, k] - pos[:, wrist])
-                err = np.concatenate([err, back], axis=-1)
-            jt = np.swapaxes(jac, -1, -2)
-            step = np.linalg.solve(jt @ jac + damping * np.eye(jac.shape[-1]), (jt @ err[..., None]))[..., 0]
-            step = step.reshape(len(sub), len(joints), 3) * bad[:, None, None] * OVER_RELAXATION
+                err = np.concatenate([err, mu * (wrists0[sub, k] - wrist)], axis=-1)
+            steps.append(_solve(jac, err, damping))
+        if pair.any():   # one system of 18 rotations, the wrists' offset from each other kept
+            (jl, el, _, jwl, xl), (jr, er, _, jwr, xr) = systems
+            mu = held[sub][pair, None, None]
+            jac = np.concatenate([np.concatenate([jl[pair], np.zeros_like(jl[pair])], axis=-1),
+                                  np.concatenate([np.zeros_like(jr[pair]), jr[pair]], axis=-1),
+                                  mu * np.concatenate([jwl[pair], -jwr[pair]], axis=-1)], axis=1)
+            gap0 = wrists0[sub[pair], 0] - wrists0[sub[pair], 1]
+            err = np.concatenate([el[pair], er[pair], mu[..., 0] * (gap0 - (xl[pair] - xr[pair]))], axis=-1)
+            both = _solve(jac, err, damping)
+            steps[0][pair], steps[1][pair] = both[:, :9], both[:, 9:]
+        for k, (limb, _regions) in enumerate(ARMS):
+            joints = list(skeleton.LIMB_JOINTS[limb])
+            move = bad[:, k] | pair
+            step = steps[k].reshape(len(sub), len(joints), 3) * move[:, None, None] * OVER_RELAXATION
             ang = np.minimum(np.linalg.norm(step, axis=-1), max_angle)
             c[:, joints] = Q.normalize(Q.multiply(c[:, joints], Q.from_axis_angle(step, ang)))
         cur[sub] = c
-        open_[sub] = still
+        open_[sub] = bad.any(axis=-1)
     added = np.tile(Q.identity((1, skeleton.NUM_JOINTS)), (t, 1, 1))
     added[rows] = Q.standardize(Q.multiply(Q.inverse(before), cur))
     if smoothing_frames > 0 and t > 2:
@@ -222,6 +218,52 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     arms = [j for limb, _ in ARMS for j in skeleton.LIMB_JOINTS[limb]]
     out[:, arms] = Q.normalize(Q.multiply(q[:, arms], added[:, arms]))
     return out, PushReport(need, depth)
+
+
+def _arm_system(k: int, geo, upper, measured, world, pos, need, margin: float, want_upper, tolerance: float):
+    """The linearised constraints of arm ``k`` on S frames: (J (S, N, 9), e (S, N), bad (S,), the
+    wrist's Jacobian (S, 3, 9), its position (S, 3)); N = the hand's and forearm's sample points,
+    then the upper arm's (with ``upper``). e_p = want_p − d_p where a point is short of its
+    target distance (0 elsewhere, and on frames the arm need not move); bad: a point more than
+    ``tolerance`` short."""
+    limb, regions = ARMS[k]
+    joints = list(skeleton.LIMB_JOINTS[limb])
+    d, point, part = measured[0]
+    s = len(d)
+    li = np.arange(s)[:, None]
+    dr = d[:, list(regions)].reshape(s, -1)                                        # (S, 2K)
+    pts = point[:, list(regions)].reshape(s, -1, 3)                                # (S, 2K, 3)
+    pj = geo.part_joints[part[:, list(regions)].reshape(s, -1)]                    # each point's part joint
+    want = np.full(dr.shape, margin)
+    carried = np.ones((dr.shape[-1], len(joints)))                                 # which joints move each point
+    if upper is not None:   # the upper arm's samples: the forearm does not move them
+        du, pu, partu = measured[1]
+        dr = np.concatenate([dr, du[:, k]], axis=-1)
+        pts = np.concatenate([pts, pu[:, k]], axis=1)
+        pj = np.concatenate([pj, upper.part_joints[partu[:, k]]], axis=-1)
+        want = np.concatenate([want, want_upper], axis=-1)
+        carried = np.concatenate([carried, np.tile([1.0, 1.0, 0.0], (du.shape[-1], 1))])
+    err = np.where(need[:, None] & np.isfinite(dr) & (dr < want), want - dr, 0.0)
+    bad = (err > tolerance).any(axis=-1)
+    # the way out: away from the part's own axis (its joint's up direction), across it; the same
+    # for every part of the torso, so a point leaving one part does not enter the next
+    # (following the nearest face's normal did, and swung the arm back and forth)
+    axis = Q.rotate(world[li, pj], np.array([0.0, 1.0, 0.0]))                      # (S, N, 3)
+    r = pts - pos[li, pj]
+    across = r - (r * axis).sum(-1, keepdims=True) * axis
+    out_dir = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
+    jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)   # (S, N, 3, 3)
+    jac = (jac * carried[:, :, None]).reshape(s, pts.shape[1], -1) * (err != 0)[..., None]
+    wrist = _WRISTS[k]
+    lever = pos[:, wrist, None, :] - pos[:, joints]                                # (S, 3, 3)
+    jw = -np.einsum("sjab,sjbc->sajc", _skew(lever), Q.to_matrix(world[:, joints])).reshape(s, 3, -1)
+    return jac, err, bad, jw, pos[:, wrist]
+
+
+def _solve(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares (Jᵀ J + λ I)⁻¹ Jᵀ e per frame: (S, M)."""
+    jt = np.swapaxes(jac, -1, -2)
+    return np.linalg.solve(jt @ jac + damping * np.eye(jac.shape[-1]), (jt @ err[..., None]))[..., 0]
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

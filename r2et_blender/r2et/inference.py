@@ -429,7 +429,8 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         q_shape, push_report = PO.push_out(geo, q_shape, margin=method.push_margin,
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps), upper=upper,
                                            upper_reference=upper_ref, upper_share=PO.UPPER_SHARE,
-                                           keep_hands=PO.KEEP_HANDS)
+                                           keep_hands=PO.KEEP_HANDS,
+                                           together=clap_weight)
         if clap_weight is not None:
             q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
                                        smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)
