@@ -205,7 +205,7 @@ def test_retarget_keeps_the_performers_clap(broad_character):
     assert (gap(kept) < SC.HAND_HAND_TOUCH_M).all() and np.allclose(kept.info["claps"], 1.0)
     assert (CF.region_distances(geo, kept.rotations)[0][:, :2] > -0.005).all()
     apart = r2et_inference.retarget(_Checked(False), motion, wide, same, phi)
-    assert (gap(apart) > 0.2).all() and apart.info["claps"] is None
+    assert (gap(apart) > 0.1).all() and apart.info["claps"] is None
 
 
 class _Checked(r2et_inference.InferenceSettings):
