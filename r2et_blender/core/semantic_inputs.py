@@ -79,14 +79,18 @@ def position_gradient(pos: np.ndarray, pos_src: np.ndarray) -> np.ndarray:
     With d_ik = |p_i − p_k|, r_i = Σ_k d_ik, S_ik = d_ik / r_i and E = 2 (S − S_src):
     ∂L/∂d_ik (as an entry of row i) = (E_ik − Σ_m E_im S_im) / r_i; d_ik and d_ki are the same
     distance, so ∂L/∂p_i = Σ_k (G_ik + G_ki) (p_i − p_k) / d_ik."""
-    diff = pos[..., :, None, :] - pos[..., None, :, :]
-    d = np.sqrt(np.einsum("...k,...k->...", diff, diff))  # (no np.linalg.norm: several times slower here)
+    d = pairwise_distances(pos)
     r = np.maximum(d.sum(-1, keepdims=True), 1e-12)
     s = d / r
     e = 2.0 * (s - semantic_matrix(pos_src))
     g = (e - (e * s).sum(-1, keepdims=True)) / r
     h = g + np.swapaxes(g, -1, -2)
-    return np.einsum("...ik,...ikc->...ic", h / np.maximum(d, 1e-12), diff)  # Σ_k h_ik (p_i − p_k) / d_ik
+    # Σ_k c_ik (p_i − p_k) = p_i Σ_k c_ik − (c p)_i with c = h / d (its diagonal 0, where p_i − p_i
+    # is): no (..., J, J, 3) difference tensor
+    c = h / np.maximum(d, 1e-12)
+    idx = np.arange(c.shape[-1])
+    c[..., idx, idx] = 0.0
+    return pos * c.sum(-1, keepdims=True) - c @ pos
 
 
 def _size(offsets: np.ndarray) -> np.ndarray:
