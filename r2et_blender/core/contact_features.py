@@ -99,10 +99,13 @@ class ContactGeometry:
     """The coarse part hulls (:class:`.body.PartMesh`) the planes come from."""
     planes: np.ndarray = field(init=False, repr=False)
     """(P, 4, F) float32 plane equations [n; o] of the faces, for homogeneous points."""
+    face_planes: np.ndarray = field(init=False, repr=False)
+    """(P, F, 4) the same, one face per row (contiguous: the left factor of the plane products)."""
 
     def __post_init__(self) -> None:
         planes = np.concatenate([self.normals.transpose(0, 2, 1), self.plane_offsets[:, None, :]], axis=1)
         self.planes = np.ascontiguousarray(planes, dtype=np.float32)
+        self.face_planes = np.ascontiguousarray(planes.transpose(0, 2, 1), dtype=np.float32)
 
     @property
     def num_parts(self) -> int:
@@ -222,7 +225,7 @@ def _posed_point_distances(geo: ContactGeometry, q: np.ndarray):
     # (x − P_j) R_j), and the largest plane distance over its faces; the body = the nearest part
     d = np.full((flat, r_count * k), np.inf)
     part = np.zeros((flat, r_count * k), dtype=np.int64)
-    planes = geo.planes
+    planes = geo.face_planes
     for p, j in enumerate(geo.part_joints):
         xt = ((x - pos[:, j, None, :]) @ rot[:, j] + geo.tpose_positions[j]).reshape(-1, 3)
         xh = np.empty((4, len(xt)), dtype=np.float32)  # homogeneous columns, float32: one product per part
@@ -230,7 +233,7 @@ def _posed_point_distances(geo: ContactGeometry, q: np.ndarray):
         xh[3] = 1.0
         # (F, 4) @ (4, N), then the maximum over the faces' rows: vectorised along N (twice as fast
         # as the largest entry of each point's row, and the same numbers)
-        sp = (planes[p].T @ xh).max(axis=0).reshape(flat, -1).astype(np.float64)
+        sp = (planes[p] @ xh).max(axis=0).reshape(flat, -1).astype(np.float64)
         closer = sp < d
         d = np.where(closer, sp, d)
         part = np.where(closer, p, part)
