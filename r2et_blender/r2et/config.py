@@ -189,3 +189,10 @@ def input_width(contact_features: bool, contact_pull: bool) -> int:
     when the config has them, plus the contact pull inputs when it has those."""
     return (NUM_JOINTS * 10 + (NUM_CONTACT_FEATURES if contact_features else 0)
             + (NUM_PULL_INPUTS if contact_pull else 0))
+
+
+BLOCK_FRAMES = 256
+"""ΔF_s runs its per-frame part (the joint tokens) on at most this many frames at a time, on
+either backend: the tokens of 256 frames stay in the cache between the layers (about a fifth
+faster than one pass over 1,000 frames here, ``perf/network_throughput.py``). Frames are
+independent, so the numbers are those of one pass."""

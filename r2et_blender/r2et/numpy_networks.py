@@ -39,6 +39,7 @@ from ..core import contact_features, contact_pull, semantic_inputs, skeleton
 from ..core import quaternion as Q
 from ..core.blend import blend_numpy
 from ..core.errors import R2ETError
+from . import config as config_module
 from .config import SHAPE_JOINT_ORDER
 from .numerics import gelu, sigmoid, sinusoidal_encoding
 from .weights_format import NORM_PREFIX, NPZ_FORMAT_VERSION, check_arrays, mlp_layer_indices, read_config, read_npz
@@ -234,10 +235,18 @@ class NumpyR2ET:
         return x
 
     def skeleton_module(self, q_std: np.ndarray, g_a: np.ndarray, g_b: np.ndarray) -> np.ndarray:
-        """ΔF_s on standardised inputs → raw Δq_s (B, T, 22, 4)."""
+        """ΔF_s on standardised inputs → raw Δq_s (B, T, 22, 4); the frames in blocks of
+        :data:`.config.BLOCK_FRAMES`."""
+        zs = self._encode(np.concatenate((g_a, g_b), axis=0), self._skel_encoder)
+        t = q_std.shape[1]
+        if t > config_module.BLOCK_FRAMES:
+            step = config_module.BLOCK_FRAMES
+            return np.concatenate([self._skeleton_frames(q_std[:, s:s + step], zs) for s in range(0, t, step)], axis=1)
+        return self._skeleton_frames(q_std, zs)
+
+    def _skeleton_frames(self, q_std: np.ndarray, zs: np.ndarray) -> np.ndarray:
         b, t, j, c = q_std.shape
         zq = self._encode(q_std.reshape(b * t, j, c), self._q_encoder)     # (B·T, 22, Wq)
-        zs = self._encode(np.concatenate((g_a, g_b), axis=0), self._skel_encoder)
         za, zb = zs[:b], zs[b:]
         s = self.embed_scale
         per_seq = s * (za @ self._dec_wa + zb @ self._dec_wb) + self._dec_pos   # (B, 22, H)

@@ -20,6 +20,7 @@ from torch import nn
 from ..core import skeleton
 from ..core.errors import R2ETError
 from ..core.semantic_inputs import NUM_INPUTS as NUM_SEMANTIC_INPUTS
+from . import config as config_module
 from .config import SHAPE_JOINT_ORDER, R2ETConfig, input_width
 from .numerics import sinusoidal_encoding
 
@@ -218,8 +219,16 @@ class SkeletonAwareModule(nn.Module):
 
     def forward(self, q: torch.Tensor, gamma_a: torch.Tensor, gamma_b: torch.Tensor) -> torch.Tensor:
         b, t, j, c = q.shape
-        zq = self.q_encoder(q.reshape(b * t, j, c))                       # (B·T, 22, Wq)
         zs = self.skel_encoder(torch.cat((gamma_a, gamma_b), dim=0))      # (2B, 22, Ws)
+        step = config_module.BLOCK_FRAMES
+        if t > step:   # frames are independent: blocks whose tokens stay in the cache
+            return torch.cat([self.forward_frames(q[:, s:s + step], zs) for s in range(0, t, step)], dim=1)
+        return self.forward_frames(q, zs)
+
+    def forward_frames(self, q: torch.Tensor, zs: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` of a block of frames, with the skeleton codes ``zs`` (2B, 22, Ws)."""
+        b, t, j, c = q.shape
+        zq = self.q_encoder(q.reshape(b * t, j, c))                       # (B·T, 22, Wq)
         za, zb = zs[:b], zs[b:]
         # decoder(√W·[zq, za, zb] + PE): the first layer is linear, so its skeleton and
         # positional terms are computed once per sequence and broadcast over the frames
