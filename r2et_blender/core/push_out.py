@@ -40,10 +40,11 @@ the target's coarse body hulls):
   out, or to half of Copy's depth, cost more of the motion's meaning than it gained (the figures
   are in ``docs/training.md``).
 
-Where the performer's hands touch each other (a clap, folded arms), :func:`hold_together` then
-moves the two hands as one, by a shared displacement from where they were before the contact
-step, so the push does not pull them apart (``carry_claps`` of the method; ``r2et_no_claps``
-turns it off).
+Where the performer's hands touch each other (a clap, folded arms), the push solves both arms
+as one system that also keeps the wrists' offset from each other (``together``), and
+:func:`hold_together` then moves the two hands as one, by a shared displacement from where they
+were before the contact step, so the push does not pull them apart (``carry_claps`` of the
+method; ``r2et_no_claps`` turns both off).
 Where the performer's hand touches its body the contact step (:mod:`.contact_step`) has already
 put the target's hand on the body's surface; the push then only keeps it from sinking deeper
 than the margin.
