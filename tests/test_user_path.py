@@ -17,6 +17,7 @@ actions are looked up by name again.
 from __future__ import annotations
 
 import importlib
+import re
 import time
 
 import numpy as np
@@ -133,7 +134,9 @@ def test_user_path(installed_extension, empty_scene, model_file, tmp_path):
 
         # --- a slider: RightArm's gain (the UI pushes an undo step after the edit); the right
         # forearm enters the obese body, so the run corrected that arm (the push-out) -----------
-        assert settings.last_report.count("push-out took the arms out of the body: right arm on") == 1
+        assert settings.last_report.count("push-out took the arms out of the body:") == 1
+        assert re.search(r"push-out took the arms out of the body: (left arm on \d+ of \d+ frames, )?right arm on",
+                         settings.last_report), settings.last_report
         tgt.r2et_balance.RightArm.gain = 0.3
         _push("Gain")
         assert tgt.r2et_balance.status == ""

@@ -291,8 +291,12 @@ def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 
     if geo is None or geo.num_parts == 0:
         return held
     hands = slice(0, 2)
-    deeper = (CF.region_distances(geo, held)[0][:, hands]
-              < np.minimum(CF.region_distances(geo, q_after)[0][:, hands], 0.0) - tolerance).any(axis=-1)
+    rows = np.flatnonzero(np.asarray(weight, dtype=np.float64) > 0)   # elsewhere held is q_after
+    deeper = np.zeros(len(held), dtype=bool)
+    if len(rows):
+        deeper[rows] = (CF.region_distances(geo, held[rows])[0][:, hands]
+                        < np.minimum(CF.region_distances(geo, np.asarray(q_after)[rows])[0][:, hands], 0.0)
+                        - tolerance).any(axis=-1)
     if not deeper.any():
         return held
     # eased: the smoothed share of such frames, tripled (a lone frame keeps part of the hold)
