@@ -430,7 +430,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
                                            smoothing_frames=PO.SMOOTHING_S * float(motion.fps), upper=upper,
                                            upper_reference=upper_ref, upper_share=PO.UPPER_SHARE,
                                            keep_hands=PO.KEEP_HANDS,
-                                           together=clap_weight)
+                                           together=clap_weight, hold_weight=PO.HOLD_WEIGHT)
         if clap_weight is not None:
             q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
                                        smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)
