@@ -179,30 +179,43 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
         if upper is not None:
             measured.append(CF.point_distances(upper, c))                                 # (S, 2, K), …
         world, pos = kinematics.forward_kinematics(c, geo.offsets, root_position=zero[sub])
-        systems = [_arm_system(k, geo, upper, measured, world, pos, need[rows[sub], k], margin,
-                               None if upper is None else want_upper[rows[sub], k], tolerance)
-                   for k in range(len(ARMS))]
-        bad = np.stack([s_[2] for s_ in systems], axis=-1)                                # (S, 2)
+        limits = [_arm_errors(k, geo, upper, measured, need[rows[sub], k], margin,
+                              None if upper is None else want_upper[rows[sub], k], tolerance)
+                  for k in range(len(ARMS))]
+        bad = np.stack([lim[3] for lim in limits], axis=-1)                               # (S, 2)
         pair = (held[sub] > 0) & bad.any(axis=-1)       # clap frames: both arms solved as one
-        steps = []
-        for k, (jac, err, _bad, jw, wrist) in enumerate(systems):
+        steps, systems = [], []
+        for k, (pts, pj, err, _bad, carried) in enumerate(limits):
+            step = np.zeros((len(sub), 3 * len(skeleton.LIMB_JOINTS[ARMS[k][0]])))
+            sel = np.flatnonzero(bad[:, k] | pair)       # the frames this arm moves on
+            steps.append(step)
+            if not len(sel):
+                systems.append(None)
+                continue
+            jac, jw, wrist = _arm_jacobians(k, world[sel], pos[sel], pts[sel], pj[sel], err[sel], carried)
+            systems.append((sel, jac, err[sel], jw, wrist))
+            e = err[sel]
             if keep_hands > 0:   # rows that keep the wrist where it was: μ J_w Δθ = μ (x₀ − x),
                 # where only the upper arm is inside (a hand or forearm inside must move)
-                free = ~(err[:, :2 * CF.POINTS_PER_REGION] > 0).any(axis=-1) & ~pair       # (S,)
+                free = ~(e[:, :2 * CF.POINTS_PER_REGION] > 0).any(axis=-1) & ~pair[sel]    # (n,)
                 mu = keep_hands * free[:, None]
                 jac = np.concatenate([jac, mu[..., None] * jw], axis=1)
-                err = np.concatenate([err, mu * (wrists0[sub, k] - wrist)], axis=-1)
-            steps.append(_solve(jac, err, damping))
+                e = np.concatenate([e, mu * (wrists0[sub[sel], k] - wrist)], axis=-1)
+            step[sel] = _solve(jac, e, damping)
         if pair.any():   # one system of 18 rotations, the wrists' offset from each other kept
-            (jl, el, _, jwl, xl), (jr, er, _, jwr, xr) = systems
-            mu = held[sub][pair, None, None]
-            jac = np.concatenate([np.concatenate([jl[pair], np.zeros_like(jl[pair])], axis=-1),
-                                  np.concatenate([np.zeros_like(jr[pair]), jr[pair]], axis=-1),
-                                  mu * np.concatenate([jwl[pair], -jwr[pair]], axis=-1)], axis=1)
-            gap0 = wrists0[sub[pair], 0] - wrists0[sub[pair], 1]
-            err = np.concatenate([el[pair], er[pair], mu[..., 0] * (gap0 - (xl[pair] - xr[pair]))], axis=-1)
+            at = np.flatnonzero(pair)
+            (sl, jl, el, jwl, xl), (sr, jr, er, jwr, xr) = systems
+            il, ir = np.searchsorted(sl, at), np.searchsorted(sr, at)   # the pair frames in each arm's rows
+            jl, el, jwl, xl = jl[il], el[il], jwl[il], xl[il]
+            jr, er, jwr, xr = jr[ir], er[ir], jwr[ir], xr[ir]
+            mu = held[sub][at, None, None]
+            jac = np.concatenate([np.concatenate([jl, np.zeros_like(jl)], axis=-1),
+                                  np.concatenate([np.zeros_like(jr), jr], axis=-1),
+                                  mu * np.concatenate([jwl, -jwr], axis=-1)], axis=1)
+            gap0 = wrists0[sub[at], 0] - wrists0[sub[at], 1]
+            err = np.concatenate([el, er, mu[..., 0] * (gap0 - (xl - xr))], axis=-1)
             both = _solve(jac, err, damping)
-            steps[0][pair], steps[1][pair] = both[:, :9], both[:, 9:]
+            steps[0][at], steps[1][at] = both[:, :9], both[:, 9:]
         for k, (limb, _regions) in enumerate(ARMS):
             joints = list(skeleton.LIMB_JOINTS[limb])
             move = bad[:, k] | pair
@@ -221,22 +234,21 @@ def push_out(geo: CF.ContactGeometry | None, q, active=None, *, margin: float = 
     return out, PushReport(need, depth)
 
 
-def _arm_system(k: int, geo, upper, measured, world, pos, need, margin: float, want_upper, tolerance: float):
-    """The linearised constraints of arm ``k`` on S frames: (J (S, N, 9), e (S, N), bad (S,), the
-    wrist's Jacobian (S, 3, 9), its position (S, 3)); N = the hand's and forearm's sample points,
-    then the upper arm's (with ``upper``). e_p = want_p − d_p where a point is short of its
-    target distance (0 elsewhere, and on frames the arm need not move); bad: a point more than
-    ``tolerance`` short."""
+def _arm_errors(k: int, geo, upper, measured, need, margin: float, want_upper, tolerance: float):
+    """The constraints of arm ``k`` on S frames: the sample points (S, N, 3) (the hand's and the
+    forearm's, then the upper arm's with ``upper``), their parts' joints (S, N), e (S, N), bad
+    (S,) and which of the arm's joints move each point (N, 3). e_p = want_p − d_p where a point
+    is short of its target distance (0 elsewhere, and on frames the arm need not move); bad: a
+    point more than ``tolerance`` short."""
     limb, regions = ARMS[k]
     joints = list(skeleton.LIMB_JOINTS[limb])
     d, point, part = measured[0]
     s = len(d)
-    li = np.arange(s)[:, None]
     dr = d[:, list(regions)].reshape(s, -1)                                        # (S, 2K)
     pts = point[:, list(regions)].reshape(s, -1, 3)                                # (S, 2K, 3)
     pj = geo.part_joints[part[:, list(regions)].reshape(s, -1)]                    # each point's part joint
     want = np.full(dr.shape, margin)
-    carried = np.ones((dr.shape[-1], len(joints)))                                 # which joints move each point
+    carried = np.ones((dr.shape[-1], len(joints)))
     if upper is not None:   # the upper arm's samples: the forearm does not move them
         du, pu, partu = measured[1]
         dr = np.concatenate([dr, du[:, k]], axis=-1)
@@ -245,20 +257,29 @@ def _arm_system(k: int, geo, upper, measured, world, pos, need, margin: float, w
         want = np.concatenate([want, want_upper], axis=-1)
         carried = np.concatenate([carried, np.tile([1.0, 1.0, 0.0], (du.shape[-1], 1))])
     err = np.where(need[:, None] & np.isfinite(dr) & (dr < want), want - dr, 0.0)
-    bad = (err > tolerance).any(axis=-1)
+    return pts, pj, err, (err > tolerance).any(axis=-1), carried
+
+
+def _arm_jacobians(k: int, world, pos, pts, pj, err, carried):
+    """For the n frames given (their world rotations (n, 22, 4) and positions (n, 22, 3)), arm
+    ``k``'s constraint Jacobian (n, N, 9) (zero rows where e_p = 0), its wrist's Jacobian
+    (n, 3, 9) and the wrist's position (n, 3)."""
+    joints = list(skeleton.LIMB_JOINTS[ARMS[k][0]])
+    n = len(pts)
+    li = np.arange(n)[:, None]
     # the way out: away from the part's own axis (its joint's up direction), across it; the same
     # for every part of the torso, so a point leaving one part does not enter the next
     # (following the nearest face's normal did, and swung the arm back and forth)
-    axis = Q.rotate(world[li, pj], np.array([0.0, 1.0, 0.0]))                      # (S, N, 3)
+    axis = Q.rotate(world[li, pj], np.array([0.0, 1.0, 0.0]))                      # (n, N, 3)
     r = pts - pos[li, pj]
     across = r - (r * axis).sum(-1, keepdims=True) * axis
     out_dir = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
-    jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)   # (S, N, 3, 3)
-    jac = (jac * carried[:, :, None]).reshape(s, pts.shape[1], -1) * (err != 0)[..., None]
+    jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)   # (n, N, 3, 3)
+    jac = (jac * carried[:, :, None]).reshape(n, pts.shape[1], -1) * (err != 0)[..., None]
     wrist = _WRISTS[k]
-    lever = pos[:, wrist, None, :] - pos[:, joints]                                # (S, 3, 3)
-    jw = -np.einsum("sjab,sjbc->sajc", _skew(lever), Q.to_matrix(world[:, joints])).reshape(s, 3, -1)
-    return jac, err, bad, jw, pos[:, wrist]
+    lever = pos[:, wrist, None, :] - pos[:, joints]                                # (n, 3, 3)
+    jw = -np.einsum("sjab,sjbc->sajc", _skew(lever), Q.to_matrix(world[:, joints])).reshape(n, 3, -1)
+    return jac, jw, pos[:, wrist]
 
 
 def _solve(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
