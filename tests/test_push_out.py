@@ -113,18 +113,23 @@ def test_retarget_pushes_the_shape_intermediate_out_and_keeps_the_semantic_one(b
     assert kept.info["push_out"] is None and (arm_depth(geo, kept.rotations, 0) < -0.03).all()
 
 
+def sunk_clap(broad_geo, t: int):
+    """(t, 22, 4): the hands together 12 cm in front of the broad body's chest, a little low, so
+    that they sink in its belly; and the hands' gap (m) of a pose."""
+    from r2et_blender.core import contact_transfer as CT
+    from r2et_blender.core import self_contacts as SC
+
+    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
+    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.03, -0.05, 0.12], (t, 1)))
+    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.03, -0.05, 0.12], (t, 1)))
+    return q, (lambda r: SC.hand_gap(SC.posed_points(broad_geo, r)[0]))
+
+
 def test_hold_together_moves_a_clap_out_as_one(broad_geo):
     """Hands together in front of the broad body's belly, sunk in it: the push-out takes each
     out its own way and pulls them apart; held together (a clap), both move by the larger of the
     two displacements, so they stay together and out of the body, palms as they were."""
-    from r2et_blender.core import contact_transfer as CT
-    from r2et_blender.core import self_contacts as SC
-
-    t = 6
-    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
-    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.03, -0.05, 0.12], (t, 1)))
-    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.03, -0.05, 0.12], (t, 1)))
-    gap = lambda r: SC.hand_gap(SC.posed_points(broad_geo, r)[0])  # noqa: E731
+    q, gap = sunk_clap(broad_geo, 6)
     assert (gap(q) < 0.02).all() and (CF.region_distances(broad_geo, q)[0][:, :2] < -0.01).all()
     pushed, _ = P.push_out(broad_geo, q)
     weight = np.array([0.0, 0.5, 1.0, 1.0, 1.0, 0.0])
@@ -237,17 +242,10 @@ def test_retarget_takes_the_upper_arms_no_deeper_than_its_share_of_copys(broad_c
 
 
 def test_a_clap_in_the_body_is_pushed_out_as_one(broad_geo):
-    """Hands together in front of the broad body's belly, sunk in it. Pushed each its own way they come apart; with ``together`` (the performer claps)
-    both arms are solved as one system that keeps the wrists' offset, so they come out of the
+    """Hands together in front of the broad body's belly, sunk in it. Pushed each its own way
+    they come apart; with ``together`` (the performer claps) both arms are solved as one system that keeps the wrists' offset, so they come out of the
     body still together; frames with weight 0 are pushed as before."""
-    from r2et_blender.core import contact_transfer as CT
-    from r2et_blender.core import self_contacts as SC
-
-    t = 6
-    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
-    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.03, -0.05, 0.12], (t, 1)))
-    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.03, -0.05, 0.12], (t, 1)))
-    gap = lambda r: SC.hand_gap(SC.posed_points(broad_geo, r)[0])  # noqa: E731
+    q, gap = sunk_clap(broad_geo, 6)
     assert (gap(q) < 0.02).all() and (CF.region_distances(broad_geo, q)[0][:, :2] < -0.005).all()
     apart, _ = P.push_out(broad_geo, q, smoothing_frames=0)
     weight = np.array([0.0, 1.0, 1.0, 1.0, 1.0, 0.0])
@@ -258,3 +256,24 @@ def test_a_clap_in_the_body_is_pushed_out_as_one(broad_geo):
     d = CF.region_distances(broad_geo, joined)[0][1:5]
     assert (d[:, :2] > -0.003).all() and (d[:, 2:] > -0.003).all()       # and out of the body
     assert report.pushed[1:5].all()
+
+
+def test_the_wrists_jacobian_is_its_motion_under_each_joints_rotation(broad_geo):
+    """The rows that hold a wrist (``keep_hands``, ``together``) use its Jacobian: against finite
+    differences of forward kinematics on a random pose, for each joint of each arm's chain."""
+    rng = np.random.default_rng(0)
+    q = Q.normalize(Q.identity((1, 22)) + 0.3 * rng.standard_normal((1, 22, 4)))
+    world, pos = kinematics.forward_kinematics(q, broad_geo.offsets, root_position=np.zeros((1, 3)))
+    eps = 1e-6
+    for k, (limb, _regions) in enumerate(P.ARMS):
+        joints = list(skeleton.LIMB_JOINTS[limb])
+        _jac, jw, wrist = P._arm_jacobians(k, world, pos, np.zeros((1, 1, 3)), np.zeros((1, 1), dtype=np.int64),
+                                           np.zeros((1, 1)), np.ones((1, 3)))
+        w = [skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"]][k]
+        assert np.allclose(wrist, pos[:, w])
+        for a, j in enumerate(joints):
+            for c in range(3):
+                moved = q.copy()
+                moved[:, j] = Q.multiply(q[:, j], Q.from_axis_angle(np.eye(3)[c], np.array([eps])))
+                p2 = kinematics.forward_kinematics(moved, broad_geo.offsets, root_position=np.zeros((1, 3)))[1]
+                assert np.allclose((p2[0, w] - pos[0, w]) / eps, jw[0, :, 3 * a + c], atol=1e-5)

@@ -30,7 +30,8 @@ __all__ = ["UPPER_ARMS", "REST_CLEARANCE_M", "upper_arm_geometry", "rest_distanc
 UPPER_ARMS: tuple[int, int] = (skeleton.JOINT_INDEX["LeftArm"], skeleton.JOINT_INDEX["RightArm"])
 """The two regions' joints, in :data:`.push_out.ARMS` order (left, right)."""
 REST_CLEARANCE_M = 0.01
-"""How far outside the hulls (metres) a vertex must be in the T-pose to be sampled."""
+"""How far outside the hulls (reference metres of the body-normalised form) a vertex must be in
+the T-pose to be sampled."""
 
 
 def rest_distances(geo: CF.ContactGeometry, points) -> np.ndarray:

@@ -276,23 +276,17 @@ def _arm_jacobians(k: int, world, pos, pts, pj, err, carried):
     out_dir = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
     jac = distance_jacobian(world[:, None, joints], pos[:, None, joints], pts, out_dir)   # (n, N, 3, 3)
     jac = (jac * carried[:, :, None]).reshape(n, pts.shape[1], -1) * (err != 0)[..., None]
-    wrist = _WRISTS[k]
-    lever = pos[:, wrist, None, :] - pos[:, joints]                                # (n, 3, 3)
-    jw = -np.einsum("sjab,sjbc->sajc", _skew(lever), Q.to_matrix(world[:, joints])).reshape(n, 3, -1)
-    return jac, jw, pos[:, wrist]
+    wrist = pos[:, _WRISTS[k]]
+    # the wrist's x, y and z as three "distances" along the axes
+    jw = distance_jacobian(world[:, None, joints], pos[:, None, joints], np.repeat(wrist[:, None], 3, axis=1),
+                           np.broadcast_to(np.eye(3), (n, 3, 3))).reshape(n, 3, -1)          # (n, 3, 9)
+    return jac, jw, wrist
 
 
 def _solve(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
     """Damped least squares (Jᵀ J + λ I)⁻¹ Jᵀ e per frame: (S, M)."""
     jt = np.swapaxes(jac, -1, -2)
     return np.linalg.solve(jt @ jac + damping * np.eye(jac.shape[-1]), (jt @ err[..., None]))[..., 0]
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) cross-product matrices [v]× of (..., 3) vectors: [v]× u = v × u."""
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    o = np.zeros_like(x)
-    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
 
 
 HOLD_TOLERANCE_M = 0.01

@@ -147,41 +147,39 @@ def performer(motion: Motion, character: Character, fit: bool = True) -> tuple[C
     return hit, hit.name
 
 
+def _cached_geometry(kind: str, character: Character, build):
+    """``build()`` for ``character``, cached for the last few characters, keyed by ``kind`` and
+    the identity of its mesh arrays (the cache holds them, so an identity cannot be reused by
+    other arrays while its entry lives)."""
+    arrays = (character.vertices, character.weights, character.offsets)
+    key = (kind,) + tuple(id(a) for a in arrays)
+    hit = _GEOMETRY_CACHE.get(key)
+    if hit is None:
+        if len(_GEOMETRY_CACHE) >= 8:
+            _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
+        hit = _GEOMETRY_CACHE[key] = (build(), arrays)
+    return hit[0]
+
+
 def contact_geometry(character: Character):
-    """The character's :class:`.contact_features.ContactGeometry` (None without a mesh), cached
-    for the last few characters, keyed by the identity of its arrays (the cache holds them, so an
-    identity cannot be reused by other arrays while its entry lives)."""
+    """The character's :class:`.contact_features.ContactGeometry` (None without a mesh), cached."""
     if not character.has_mesh:
         return None
     from ..core import contact_features
 
-    arrays = (character.vertices, character.weights, character.offsets)
-    key = tuple(id(a) for a in arrays)
-    hit = _GEOMETRY_CACHE.get(key)
-    if hit is None:
-        geo = contact_features.geometry(character.offsets, character.vertices, character.weights)
-        if len(_GEOMETRY_CACHE) >= 8:
-            _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
-        hit = _GEOMETRY_CACHE[key] = (geo, arrays)
-    return hit[0]
+    return _cached_geometry("contact", character, lambda: contact_features.geometry(
+        character.offsets, character.vertices, character.weights))
 
 
 def upper_arm_geometry(character: Character):
     """The character's upper-arm samples (:func:`..core.arm_samples.upper_arm_geometry`; None
-    without a mesh), cached with its contact geometry."""
+    without a mesh), cached like its contact geometry."""
     geo = contact_geometry(character)
     if geo is None:
         return None
-    key = ("upper",) + tuple(id(a) for a in (character.vertices, character.weights, character.offsets))
-    hit = _GEOMETRY_CACHE.get(key)
-    if hit is None:
-        from ..core.arm_samples import upper_arm_geometry as build
+    from ..core.arm_samples import upper_arm_geometry as build
 
-        if len(_GEOMETRY_CACHE) >= 8:
-            _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
-        arrays = (character.vertices, character.weights, character.offsets)
-        hit = _GEOMETRY_CACHE[key] = (build(geo, character.vertices, character.weights), arrays)
-    return hit[0]
+    return _cached_geometry("upper", character, lambda: build(geo, character.vertices, character.weights))
 
 
 class ContactInputs:

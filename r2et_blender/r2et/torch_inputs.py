@@ -48,21 +48,10 @@ def _levels():
             for d in range(1, max(depth) + 1)]
 
 
-def _chain() -> np.ndarray:
-    """(J, J-1): entry [j, k-1] = 1 when joint k (k ≥ 1) is j or one of j's ancestors."""
-    n = len(skeleton.PARENTS)
-    m = np.zeros((n, n - 1))
-    for j in range(1, n):
-        k = j
-        while k > 0:
-            m[j, k - 1] = 1.0
-            k = skeleton.PARENTS[k]
-    return m
-
-
 _LEVELS = _levels()
 _PARENTS_1 = torch.tensor(skeleton.PARENTS[1:])
-_CHAIN = _chain()
+_CHAIN = (_DESC.T + np.eye(len(skeleton.PARENTS)))[:, 1:]
+"""(J, J-1): entry [j, k-1] = 1 when joint k (k ≥ 1) is j or one of j's ancestors."""
 
 
 def semantic_inputs_torch(q, offsets_src, offsets_tgt):

@@ -160,9 +160,7 @@ class TransformerBlock(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         a = self.attn(x)
         x = x + a if self.residual else a
-        if torch.is_grad_enabled():
-            return x + self.mlp(self.norm(x))
-        return self.mlp(self.norm(x)).add_(x)   # inference: no new (tokens, width) tensor for the sum
+        return x + self.mlp(self.norm(x))
 
 
 class TokenEncoder(nn.Module):
@@ -239,15 +237,9 @@ class SkeletonAwareModule(nn.Module):
         wq, wa, wb = first.weight.split((zq.shape[-1], za.shape[-1], zb.shape[-1]), dim=1)
         per_seq = (self.embed_scale * (F.linear(za, wa) + F.linear(zb, wb))
                    + F.linear(self.positional, first.weight, first.bias))          # (B, 22, H)
-        if torch.is_grad_enabled():
-            h = (self.embed_scale * F.linear(zq, wq)).reshape(b, t, j, -1) + per_seq[:, None]
-            for layer in list(self.decoder)[1:]:
-                h = layer(h)
-            return h
-        # inference: the same operations in place (no new (frames, 22, width) tensor per step)
-        h = F.linear(zq, wq).mul_(self.embed_scale).reshape(b, t, j, -1).add_(per_seq[:, None])
+        h = (self.embed_scale * F.linear(zq, wq)).reshape(b, t, j, -1) + per_seq[:, None]
         for layer in list(self.decoder)[1:]:
-            h = torch.relu_(h) if isinstance(layer, nn.ReLU) else layer(h)
+            h = layer(h)
         return h
 
     def forward_reference(self, q: torch.Tensor, gamma_a: torch.Tensor, gamma_b: torch.Tensor) -> torch.Tensor:
