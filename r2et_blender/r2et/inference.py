@@ -45,7 +45,7 @@ class InferenceSettings:
     def _set_inference(self, strength: float, joint_weights, joint_modes, source_shape, chunk_frames: int,
                        smoothing_s: float, meta: dict, guard: bool = True, contact_step: bool = True,
                        checks: bool = True, push_out: bool = True, fit_performer: bool = True,
-                       carry_claps: bool = True, push_upper_arms: bool = True) -> None:
+                       carry_claps: bool = True, push_upper_arms: bool = True, semantic_refine: bool = True) -> None:
         from ..core.contact_guard import DEFAULT_REST_M, DEFAULT_TOLERANCE_M
         from ..core.push_out import DEFAULT_MARGIN_M
 
@@ -67,6 +67,9 @@ class InferenceSettings:
         self.push_upper_arms = bool(push_upper_arms)
         """With the push-out: whether it also takes the upper arms out of the body's side
         (:mod:`..core.arm_samples`); ``r2et_no_upper`` turns it off."""
+        self.semantic_refine = bool(semantic_refine)
+        """With the checks: whether the arms of q^γ are turned nearer the performer's joint
+        distances (:mod:`..core.semantic_refine`); ``r2et_no_refine`` turns it off."""
         self.push_margin = DEFAULT_MARGIN_M
         """The push-out's target distance to the body's coarse hulls (metres)."""
         self.guard_tolerance = DEFAULT_TOLERANCE_M
@@ -263,16 +266,26 @@ class ContactInputs:
 
 
 def check_skeleton(motion: Motion, character: Character, geo, q_copy: np.ndarray, q_sem: np.ndarray,
-                   planted: np.ndarray | None):
+                   planted: np.ndarray | None, refine: bool = False, smoothing_frames: float = 0.0,
+                   refine_weight: np.ndarray | None = None):
     """The do-no-harm check of the skeleton-aware module's output, between the two stages of the
     networks: each joint group's residual kept only where it lowers the semantic loss (legs and
-    root Copy where a foot is planted, :func:`.residual_checks.select_skeleton_residual`), then
-    no arm deeper in the body than Copy had it (:func:`.contact_guard.guard_shape` with Copy as
-    the base). Returns (q^γ, choice, Copy's region distances or None, the arms' guard scale or
+    root Copy where a foot is planted, :func:`.residual_checks.select_skeleton_residual`), with
+    ``refine`` the arms turned nearer the performer's joint distances
+    (:func:`..core.semantic_refine.refine_arms`, eased over ``smoothing_frames``, each arm by
+    ``refine_weight`` (T, 2)), then no arm
+    deeper in the body than Copy had it (:func:`.contact_guard.guard_shape` with Copy as the
+    base). Returns (q^γ, choice, Copy's region distances or None, the arms' guard scale or
     None)."""
     from ..core.contact_guard import guard_shape
 
     q, choice = residual_checks.select_skeleton_residual(q_copy, q_sem, motion.offsets, character.offsets, planted)
+    if refine and len(q):
+        from ..core import semantic_refine
+
+        q = semantic_refine.refine_arms(q, character.offsets,
+                                        semantic_refine.performer_matrices(q_copy, motion.offsets),
+                                        weight=refine_weight, smoothing_frames=smoothing_frames)[0]
     if geo is None:
         return q, choice, None, None
     from ..core import contact_features
@@ -348,8 +361,21 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     planted = residual_checks.planted_feet(motion.positions(), motion.fps) if checks else None
     geo = contact.geometry() if t_all else None
     dist_copy = choice = copy_guard = None
+    performer_claps = None   # where the performer's hands touch each other (T,), when it has a body
+    if performer_char is not None and t_all:
+        from ..core import contact_transfer, self_contacts
+
+        performer_claps = self_contacts.clap_weight(contact_geometry(performer_char), q_copy,
+                                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
     if checks:
-        q_sem, choice, dist_copy, copy_guard = check_skeleton(motion, character, geo, q_copy, q_sem, planted)
+        from ..core import semantic_refine as SR
+
+        refine = bool(getattr(method, "semantic_refine", True))
+        q_sem, choice, dist_copy, copy_guard = check_skeleton(
+            motion, character, geo, q_copy, q_sem, planted, refine=refine,
+            smoothing_frames=SR.SMOOTHING_S * float(motion.fps),
+            refine_weight=SR.untouched_weight(contact.source_distances(), performer_claps,
+                                              fitted=performer_kind not in (None, "mesh")) if refine else None)
 
     # ΔF_g and F_w on the checked q^γ
     q_sem32 = q_sem.astype(np.float32)
@@ -387,10 +413,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
             and bool(getattr(method, "carry_claps", True)):
         # the performer's claps: where its hands touch each other, the push-out's hands are moved
         # as one (below), from where they were before the contact step
-        from ..core import contact_transfer, self_contacts
-
-        clap_weight = self_contacts.clap_weight(contact_geometry(performer_char), q_copy,
-                                                smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
+        clap_weight = performer_claps
     step_weight = found = None
     before_arms = q_shape   # the arms before the contact corrections (claps are held from here)
     if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below

@@ -33,7 +33,7 @@ class _Method(InferenceSettings):
                  smoothing_s: float = DEFAULT_SMOOTHING_S, guard: bool = True,
                  contact_step: bool = True, checks: bool = True, contact_transfer: bool = False,
                  push_out: bool = True, fit_performer: bool = True, carry_claps: bool = True,
-                 push_upper_arms: bool = True):
+                 push_upper_arms: bool = True, semantic_refine: bool = True):
         self.model = model
         self.contact_transfer = bool(contact_transfer)
         """Whether the performer's self-contacts are carried to the target (:mod:`.contact_transfer`)
@@ -42,7 +42,7 @@ class _Method(InferenceSettings):
         self._set_inference(default_strength if strength is None else strength, joint_weights, joint_modes,
                             source_shape, self.CHUNK_FRAMES if chunk_frames is None else chunk_frames, smoothing_s,
                             default_meta if meta is None else (meta or {}), guard, contact_step, checks, push_out,
-                            fit_performer, carry_claps, push_upper_arms)
+                            fit_performer, carry_claps, push_upper_arms, semantic_refine)
 
     def _defaults(self, model) -> tuple[float, dict]:
         """(default strength, default meta) of ``model``."""

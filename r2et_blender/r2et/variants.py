@@ -48,6 +48,9 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
     ("r2et_no_upper", "R²ET w/o upper-arm push",
      "full R²ET whose push-out takes only the hands and forearms out of the body, not the upper arms that sink "
      "into the side of a bulky body", {"push_upper_arms": False}),
+    ("r2et_no_refine", "R²ET w/o semantic refinement",
+     "full R²ET without the Gauss–Newton step that turns the skeleton-aware pose's arms nearer the performer's "
+     "joint distances", {"semantic_refine": False}),
     ("r2et_no_checks", "R²ET w/o checks",
      "full R²ET without the do-no-harm checks (every residual of the networks on every frame)", {"checks": False}),
 )

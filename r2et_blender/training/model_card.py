@@ -17,6 +17,7 @@ ROWS = [
     ("r2et_no_step", "R²ET w/o contact step"), ("r2et_no_checks", "R²ET w/o checks"),
     ("r2et_no_push", "R²ET w/o push-out"), ("r2et_no_fit", "R²ET w/o fitted performer"),
     ("r2et_no_claps", "R²ET w/o clap hold"), ("r2et_no_upper", "R²ET w/o upper-arm push"),
+    ("r2et_no_refine", "R²ET w/o semantic refinement"),
     ("r2et", "R²ET (full)"),
 ]
 
