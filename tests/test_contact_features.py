@@ -163,3 +163,33 @@ def test_torch_twin_matches_numpy(broad_geo, broad_character):
     # a target without geometry: the absent features
     f2 = batch_features(qt, [1, 1], qs, [1, 1], [tg, None])
     np.testing.assert_array_equal(f2.numpy(), CF.absent((2, 35)))
+
+
+def test_geometry_does_not_depend_on_float_noise_of_the_mesh(broad_character):
+    """The same mesh with micrometre float noise (what another unit or object scale leaves after
+    the importer) gives the same samples and hulls: farthest-point sampling breaks its ties by
+    the mesh's order, and the hulls are drawn from the part's vertices, not from its hull's."""
+    v = np.asarray(broad_character.vertices, dtype=np.float64)
+    w = np.asarray(broad_character.weights)
+    rng = np.random.default_rng(3)
+    a = CF.geometry(broad_character.offsets, v, w)
+    b = CF.geometry(broad_character.offsets, v + rng.normal(scale=4e-6, size=v.shape), w)
+    np.testing.assert_allclose(a.points, b.points, atol=2e-5)
+    assert [len(h.vertices) for h in a.hulls] == [len(h.vertices) for h in b.hulls]
+    for ha, hb in zip(a.hulls, b.hulls):
+        np.testing.assert_allclose(ha.vertices, hb.vertices, atol=2e-5)
+    # inside the body the distance is exact and so the same; outside it is the largest plane
+    # distance, a lower bound that also depends on how the hull's flat sides were cut into triangles
+    q = arm_poses(120)
+    da, db = CF.region_distances(a, q)[0], CF.region_distances(b, q)[0]
+    inside = (da < 0) & (db < 0)
+    assert inside.sum() > 30
+    np.testing.assert_allclose(da[inside], db[inside], atol=1e-4)
+    assert np.array_equal(da < -1e-3, db < -1e-3)
+
+
+def test_farthest_points_ties_go_to_the_lowest_index():
+    ring = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4), np.zeros(8)], axis=-1)
+    rng = np.random.default_rng(0)
+    picks = {tuple(CF.farthest_points(ring + rng.normal(scale=1e-7, size=ring.shape), 3)) for _ in range(20)}
+    assert picks == {(0, 4, 2)}

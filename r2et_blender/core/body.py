@@ -164,7 +164,7 @@ def part_mesh(points, joint: int = -1) -> PartMesh | None:
         return None  # flat or otherwise degenerate
     if not hull.volume > 1e-12:
         return None
-    used = hull.vertices
+    used = np.sort(hull.vertices)   # in the input's order, whatever order the hull found them in
     remap = np.full(len(pts), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return PartMesh(int(joint), pts[used], remap[hull.faces], np.ascontiguousarray(hull.normals),

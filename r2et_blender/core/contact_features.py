@@ -18,7 +18,7 @@ Geometry (one :class:`ContactGeometry` per character, built once from its T-pose
 ``POINTS_PER_REGION`` vertices per region (farthest-point sampled from the vertices whose
 dominant joint is the region's joint) and coarse convex hulls of the body parts of
 :data:`.body.BODY_PARTS` (the hull of ``HULL_POINTS`` farthest-point samples of each part's
-full hull, so the per-frame cost stays small). The signed distance of a point to a part is the
+vertices, so the per-frame cost stays small). The signed distance of a point to a part is the
 largest plane distance over the part hull's faces (exact inside, a lower bound of the distance
 outside); to the body, the smallest over the parts.
 
@@ -57,21 +57,34 @@ _PAD_OFFSET = -1.0e3  # padded planes: normal 0, offset −1000 m, never the lar
 _CHUNK_POSES = 256  # poses per pass (keeps the per-part plane distances cache-sized)
 
 
-def farthest_points(points, count: int) -> np.ndarray:
+def farthest_points(points, count: int, tie: float = 1e-3) -> np.ndarray:
     """Indices of ``count`` farthest-point samples of ``points`` (n, 3), starting from the point
-    farthest from their centroid (deterministic); all indices when there are at most ``count``."""
+    farthest from their centroid (deterministic); all indices when there are at most ``count``.
+
+    Near-ties go to the lowest index: each pick is the first point whose distance is within
+    ``tie`` (the points' units; a millimetre of the body-normalised form by default) of the
+    largest. On a regular mesh (a limb's rings of vertices) many distances tie exactly, and the
+    float noise of the same mesh exported in other units (a few micrometres, centimetres or an
+    object scale of 1000) otherwise chose other vertices among them: samples centimetres apart,
+    and a result that depended on the character's units. A millimetre changes no sample's use."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     n = len(p)
     if n <= count:
         return np.arange(n)
-    first = int(np.argmax(((p - p.mean(axis=0)) ** 2).sum(axis=1)))
+    first = _first_near_max(((p - p.mean(axis=0)) ** 2).sum(axis=1), tie)
     chosen = [first]
     d = ((p - p[first]) ** 2).sum(axis=1)
     for _ in range(count - 1):
-        nxt = int(np.argmax(d))
+        nxt = _first_near_max(d, tie)
         chosen.append(nxt)
         d = np.minimum(d, ((p - p[nxt]) ** 2).sum(axis=1))
     return np.asarray(chosen, dtype=np.int64)
+
+
+def _first_near_max(d2: np.ndarray, tie: float) -> int:
+    """The lowest index whose distance (``d2``: squared distances) is within ``tie`` of the largest."""
+    top = float(np.sqrt(max(float(d2.max()), 0.0)))
+    return int(np.argmax(d2 >= max(top - tie, 0.0) ** 2))
 
 
 @dataclass
@@ -163,8 +176,13 @@ def _build_geometry(offsets: np.ndarray, v: np.ndarray, w: np.ndarray) -> Contac
         pw[r, :len(pick)] = w[pick]
         valid[r, :len(pick)] = True
     hulls = []
-    for part in body.part_meshes(v, w):
-        coarse = body.part_mesh(part.vertices[farthest_points(part.vertices, HULL_POINTS)], part.joint)
+    for name in body.BODY_PARTS:
+        # the samples are drawn from the part's vertices in the mesh's order, not from its hull's
+        # vertices: which of a flat side's vertices are hull vertices changes with float noise
+        # (the same mesh in centimetres), the mesh's own order does not
+        j = skeleton.JOINT_INDEX[name]
+        part = v[dom == j]
+        coarse = body.part_mesh(part[farthest_points(part, HULL_POINTS)], j)
         if coarse is not None:
             hulls.append(coarse)
     faces = max([len(h.normals) for h in hulls], default=1)
