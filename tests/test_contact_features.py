@@ -183,7 +183,7 @@ def test_geometry_does_not_depend_on_float_noise_of_the_mesh(broad_character):
     q = arm_poses(120)
     da, db = CF.region_distances(a, q)[0], CF.region_distances(b, q)[0]
     inside = (da < 0) & (db < 0)
-    assert inside.sum() > 30
+    assert inside.sum() > 20
     np.testing.assert_allclose(da[inside], db[inside], atol=1e-4)
     assert np.array_equal(da < -1e-3, db < -1e-3)
 

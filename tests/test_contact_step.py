@@ -67,6 +67,20 @@ def test_a_touching_performer_rests_the_hand_on_the_body_with_its_arm_only(broad
     assert np.allclose(report.moved_m[:, 0], moved) and (report.moved_m[:, 1] == 0).all()
 
 
+def test_the_step_gives_way_where_the_performers_hands_touch_each_other(broad_geo):
+    """A clap against the body: each hand moved to the body on its own would pull the clap apart,
+    so the step gives way by the clap's weight (the push-out and the clap hold move such hands)."""
+    t = 4
+    q = pose(t, left_fold=HOVER, right_fold=HOVER)
+    source = np.zeros((t, 2))                       # both of the performer's hands on its body
+    claps = np.array([0.0, 1.0, 1.0, 0.0])
+    free, _ = S.contact_step(broad_geo, q, source, smoothing_frames=0)
+    given, report = S.contact_step(broad_geo, q, source, smoothing_frames=0, claps=claps)
+    assert np.allclose(given[1:3], q[1:3]) and (report.weight[1:3] == 0).all()
+    assert np.allclose(given[[0, 3]], free[[0, 3]])
+    assert not np.allclose(free[1:3], q[1:3])
+
+
 def test_nothing_changes_without_the_performers_contact(broad_geo):
     q = pose(6, left_fold=HOVER, right_fold=HOVER)
     for geo, source in ((broad_geo, np.full((6, 2), 0.3)), (broad_geo, None), (None, np.zeros((6, 2)))):

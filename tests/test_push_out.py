@@ -252,7 +252,11 @@ def test_a_clap_in_the_body_is_pushed_out_as_one(broad_geo):
     joined, report = P.push_out(broad_geo, q, smoothing_frames=0, together=weight)
     assert np.allclose(joined[[0, 5]], apart[[0, 5]], atol=1e-12)
     assert (gap(apart)[1:5] > gap(q)[1:5] + 0.01).all()
-    assert (gap(joined)[1:5] < gap(q)[1:5] + 0.005).all()                 # still together
+    # still together: the wrists' offset kept, the hands touching (the palms turn with the forearms;
+    # the clap hold, after the push, gives them back their orientation)
+    from r2et_blender.core import self_contacts as SC
+    assert np.allclose(P.wrist_gap(joined, broad_geo.offsets)[1:5], P.wrist_gap(q, broad_geo.offsets)[1:5], atol=0.005)
+    assert (gap(joined)[1:5] < SC.HAND_HAND_TOUCH_M).all()
     d = CF.region_distances(broad_geo, joined)[0][1:5]
     assert (d[:, :2] > -0.003).all() and (d[:, 2:] > -0.003).all()       # and out of the body
     assert report.pushed[1:5].all()
@@ -277,3 +281,24 @@ def test_the_wrists_jacobian_is_its_motion_under_each_joints_rotation(broad_geo)
                 moved[:, j] = Q.multiply(q[:, j], Q.from_axis_angle(np.eye(3)[c], np.array([eps])))
                 p2 = kinematics.forward_kinematics(moved, broad_geo.offsets, root_position=np.zeros((1, 3)))[1]
                 assert np.allclose((p2[0, w] - pos[0, w]) / eps, jw[0, :, 3 * a + c], atol=1e-5)
+
+
+def test_the_hold_brings_apart_hands_together_where_the_performers_touch(broad_geo):
+    """Where q^γ has the hands apart (a long-armed target) but the performer claps, the hold
+    with the performer's wrist gap places the wrists that far apart, around their midpoint."""
+    from r2et_blender.core import contact_transfer as CT
+
+    t = 4
+    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
+    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.12, -0.05, 0.3], (t, 1)))
+    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.12, -0.05, 0.3], (t, 1)))
+    wanted = np.tile([0.04, 0.0, 0.0], (t, 1))
+    weight = np.array([0.0, 1.0, 1.0, 1.0])
+    held = P.hold_together(q, q, broad_geo.offsets, weight, gap=wanted)
+    assert np.array_equal(held[0], q[0])
+    got = P.wrist_gap(held, broad_geo.offsets)
+    assert np.allclose(got[1:], wanted[1:], atol=1e-6)
+    mid = lambda r: kinematics.forward_kinematics(r, broad_geo.offsets, root_position=np.zeros((t, 3)))[1][  # noqa: E731
+        :, [skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"]]].mean(axis=1)
+    assert np.allclose(mid(held)[1:], mid(q)[1:], atol=1e-6)
+    assert np.allclose(P.wrist_gap(q, broad_geo.offsets)[:, 0], 0.24, atol=1e-6)

@@ -54,6 +54,7 @@ __all__ = [
     "vertex_sets",
     "shape_descriptor",
     "part_mesh",
+    "max_plane_distance",
     "part_meshes",
     "exact_inside_distance",
     "exact_outside_distance",
@@ -204,6 +205,12 @@ def _max_plane(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> 
         xh[:m, :3] = points[s:s + m]
         out[s:s + m] = (xh[:m] @ planes).max(axis=1)
     return out
+
+
+def max_plane_distance(points, part: PartMesh) -> np.ndarray:
+    """(N,) the largest signed plane distance of ``points`` (N, 3) over ``part``'s facets: minus
+    the distance to the surface inside, a lower bound of the distance outside."""
+    return _max_plane(np.asarray(points, dtype=np.float64).reshape(-1, 3), part.normals, part.offsets)
 
 
 def exact_inside_distance(points, part: PartMesh) -> np.ndarray:

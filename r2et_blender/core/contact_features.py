@@ -17,8 +17,8 @@ left every arm where it was or pushed every arm out (see ``docs/r2et-reference.m
 Geometry (one :class:`ContactGeometry` per character, built once from its T-pose mesh):
 ``POINTS_PER_REGION`` vertices per region (farthest-point sampled from the vertices whose
 dominant joint is the region's joint) and coarse convex hulls of the body parts of
-:data:`.body.BODY_PARTS` (the hull of ``HULL_POINTS`` farthest-point samples of each part's
-vertices, so the per-frame cost stays small). The signed distance of a point to a part is the
+:data:`.body.BODY_PARTS` (the hull of ``HULL_POINTS`` farthest-point samples of the vertices on
+each part's full hull, so the per-frame cost stays small). The signed distance of a point to a part is the
 largest plane distance over the part hull's faces (exact inside, a lower bound of the distance
 outside); to the body, the smallest over the parts.
 
@@ -61,30 +61,46 @@ def farthest_points(points, count: int, tie: float = 1e-3) -> np.ndarray:
     """Indices of ``count`` farthest-point samples of ``points`` (n, 3), starting from the point
     farthest from their centroid (deterministic); all indices when there are at most ``count``.
 
-    Near-ties go to the lowest index: each pick is the first point whose distance is within
-    ``tie`` (the points' units; a millimetre of the body-normalised form by default) of the
-    largest. On a regular mesh (a limb's rings of vertices) many distances tie exactly, and the
-    float noise of the same mesh exported in other units (a few micrometres, centimetres or an
-    object scale of 1000) otherwise chose other vertices among them: samples centimetres apart,
-    and a result that depended on the character's units. A millimetre changes no sample's use."""
+    Ties are broken by the point itself, not by float noise: each pick is among the points whose
+    distance is within ``tie`` (the points' units; a millimetre of the body-normalised
+    form by default) of the largest, the one farthest out sideways (largest |x|), then highest
+    (y), then frontmost (z), then the lowest index. On a regular mesh (a limb's rings of
+    vertices) many distances tie exactly, and the float noise of the same mesh exported in other
+    units (a few micrometres: centimetres, an object scale of 1000) otherwise chose other
+    vertices among them: samples centimetres apart, a result that depended on the character's
+    units. In the canonical frame (x to the left) the rule is the same for a left limb and its
+    mirror image, so a symmetric body gets mirrored samples."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     n = len(p)
     if n <= count:
         return np.arange(n)
-    first = _first_near_max(((p - p.mean(axis=0)) ** 2).sum(axis=1), tie)
+    keys = np.stack([np.abs(p[:, 0]), p[:, 1], p[:, 2]], axis=-1)
+    first = _pick(((p - p.mean(axis=0)) ** 2).sum(axis=1), keys, tie)
     chosen = [first]
     d = ((p - p[first]) ** 2).sum(axis=1)
     for _ in range(count - 1):
-        nxt = _first_near_max(d, tie)
+        nxt = _pick(d, keys, tie)
         chosen.append(nxt)
         d = np.minimum(d, ((p - p[nxt]) ** 2).sum(axis=1))
     return np.asarray(chosen, dtype=np.int64)
 
 
-def _first_near_max(d2: np.ndarray, tie: float) -> int:
-    """The lowest index whose distance (``d2``: squared distances) is within ``tie`` of the largest."""
+def _pick(d2: np.ndarray, keys: np.ndarray, tie: float) -> int:
+    """The point whose distance (``d2``: squared) is within ``tie`` of the largest, ties broken by
+    ``keys`` (n, 3) in turn (largest first, within ``tie``), then by the lowest index."""
     top = float(np.sqrt(max(float(d2.max()), 0.0)))
-    return int(np.argmax(d2 >= max(top - tie, 0.0) ** 2))
+    cand = np.flatnonzero(d2 >= max(top - tie, 0.0) ** 2)
+    for k in range(keys.shape[1]):
+        if len(cand) == 1:
+            break
+        col = keys[cand, k]
+        cand = cand[col >= col.max() - tie]
+    return int(cand[0])
+
+
+_ON_HULL = 1e-4
+"""How near (metres of the body-normalised form) its full hull's surface a part's vertex must be
+to be a candidate vertex of the coarse hull (:func:`_build_geometry`)."""
 
 
 @dataclass
@@ -177,12 +193,17 @@ def _build_geometry(offsets: np.ndarray, v: np.ndarray, w: np.ndarray) -> Contac
         valid[r, :len(pick)] = True
     hulls = []
     for name in body.BODY_PARTS:
-        # the samples are drawn from the part's vertices in the mesh's order, not from its hull's
-        # vertices: which of a flat side's vertices are hull vertices changes with float noise
-        # (the same mesh in centimetres), the mesh's own order does not
+        # the samples are drawn, in the mesh's order, from the part's vertices within
+        # ``_ON_HULL`` of its full hull's surface, not from the hull's own vertices: which
+        # vertices of a flat side are hull vertices changes with float noise (the same mesh in
+        # centimetres), which vertices lie on the side does not
         j = skeleton.JOINT_INDEX[name]
         part = v[dom == j]
-        coarse = body.part_mesh(part[farthest_points(part, HULL_POINTS)], j)
+        full = body.part_mesh(part, j)
+        if full is None:
+            continue
+        on_hull = part[body.max_plane_distance(part, full) >= -_ON_HULL]
+        coarse = body.part_mesh(on_hull[farthest_points(on_hull, HULL_POINTS)], j)
         if coarse is not None:
             hulls.append(coarse)
     faces = max([len(h.normals) for h in hulls], default=1)

@@ -84,11 +84,14 @@ def contact_weight(source_dist, touch: float = DEFAULT_TOUCH_M,
 
 def contact_step(geo: CF.ContactGeometry | None, q_shape, source_dist, *, touch: float = DEFAULT_TOUCH_M,
                  target: float = 0.0, iterations: int = 2, damping: float = 0.01, max_angle: float = 0.3,
-                 smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES) -> tuple[np.ndarray, StepReport]:
+                 smoothing_frames: float = DEFAULT_SMOOTHING_FRAMES, claps=None) -> tuple[np.ndarray, StepReport]:
     """``q_shape`` (T, 22, 4) with each hand moved onto the target's body where the performer's
     hand touches the performer's body (module docstring). ``geo``: the target's contact geometry;
     ``source_dist``: (T, 2) the performer's hands' signed distances to its body (metres), None
-    when unknown. Returns (rotations, report); the input is not modified."""
+    when unknown; ``claps`` (T,) in [0, 1], where the performer's hands touch each other: the
+    step gives way there by that weight (each hand moved to the body on its own pulled a clap in
+    front of the belly apart; the push-out and the clap hold move such hands as one). Returns
+    (rotations, report); the input is not modified."""
     q = np.array(q_shape, dtype=np.float64)
     t = q.shape[0]
     none = StepReport(np.zeros((t, 2)), np.zeros((t, 2)))
@@ -98,6 +101,8 @@ def contact_step(geo: CF.ContactGeometry | None, q_shape, source_dist, *, touch:
     if src.shape != (t, 2):
         raise ValueError(f"contact_step: source distances of shape {src.shape}, expected ({t}, 2)")
     weight = contact_weight(src, touch, smoothing_frames)
+    if claps is not None:
+        weight = weight * (1.0 - np.clip(np.asarray(claps, dtype=np.float64), 0.0, 1.0))[:, None]
     rows = np.flatnonzero((weight > 0).any(axis=-1))
     if not len(rows):
         return q, none

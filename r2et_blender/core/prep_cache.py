@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 7
 """Bumped whenever what is cached, or how it is computed, changes."""
 _directory: Path | None = None
 

@@ -65,7 +65,7 @@ from . import quaternion as Q
 from . import skeleton, temporal
 from .contact_pull import distance_jacobian
 
-__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "UPPER_MARGIN_M", "UPPER_SHARE", "KEEP_HANDS", "HOLD_WEIGHT", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together",
+__all__ = ["PushReport", "ARMS", "DEFAULT_MARGIN_M", "UPPER_MARGIN_M", "UPPER_SHARE", "KEEP_HANDS", "HOLD_WEIGHT", "SMOOTHING_S", "HOLD_TOLERANCE_M", "push_out", "hold_together", "wrist_gap",
            "summary"]
 
 ARMS: tuple[tuple[str, tuple[int, int]], ...] = (
@@ -296,13 +296,15 @@ the push-out left it the clap hold may take a hand into the body before it lets 
 
 
 def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0,
-                  geo: CF.ContactGeometry | None = None, tolerance: float = HOLD_TOLERANCE_M) -> np.ndarray:
+                  geo: CF.ContactGeometry | None = None, tolerance: float = HOLD_TOLERANCE_M,
+                  gap=None) -> np.ndarray:
     """:func:`_hold` (below), and with the target's contact geometry ``geo`` guarded: on frames
     where the held pose takes a hand more than ``tolerance`` deeper into the body than ``q_after``
     has it (the shared displacement carries one hand the way the other moved), the hold lets go,
     eased over time (σ = ``smoothing_frames``). Only the hands are checked: a forearm may rest on
-    the body, as folded arms do."""
-    held = _hold(q_before, q_after, offsets, weight, smoothing_frames)
+    the body, as folded arms do. ``gap`` (T, 3): the left wrist's offset from the right one that
+    the held hands take (the performer's, scaled to the target; None: ``q_before``'s)."""
+    held = _hold(q_before, q_after, offsets, weight, smoothing_frames, gap)
     if geo is None or geo.num_parts == 0:
         return held
     hands = slice(0, 2)
@@ -318,10 +320,10 @@ def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 
     spread = temporal.smooth(deeper.astype(np.float64), smoothing_frames) * 3.0 if smoothing_frames > 0 \
         else deeper.astype(np.float64)
     keep = 1.0 - np.clip(spread, 0.0, 1.0)
-    return _hold(q_before, q_after, offsets, np.asarray(weight, dtype=np.float64) * keep, smoothing_frames)
+    return _hold(q_before, q_after, offsets, np.asarray(weight, dtype=np.float64) * keep, smoothing_frames, gap)
 
 
-def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0) -> np.ndarray:
+def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0, gap=None) -> np.ndarray:
     """``q_after`` (T, 22, 4), the push-out of ``q_before``, with the two hands moved as one where
     ``weight`` (T,) in [0, 1] > 0 (the performer claps): both wrists displaced by one shared
     displacement, reached by two-bone IK of each arm (the elbow kept on the side the push put
@@ -329,7 +331,9 @@ def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0) -> 
     the weight. So a clap the push would pull apart (each hand out of the body its own way) moves
     out of the body together. The shared displacement is the two hands' displacements weighted
     by the fourth power of their lengths (close to the larger one, without jumping from one hand
-    to the other), smoothed over time (σ = ``smoothing_frames``)."""
+    to the other), smoothed over time (σ = ``smoothing_frames``). With ``gap`` (T, 3) the two
+    wrists are placed that far apart (left minus right) around their displaced midpoint instead:
+    the performer's hands touch, so the target's do, even where ``q_before`` had them apart."""
     from .limb_ik import two_bone_ik
 
     q_after = np.array(q_after, dtype=np.float64)
@@ -349,15 +353,28 @@ def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0) -> 
         common = temporal.smooth(common, smoothing_frames)
     q = q_after[rows].copy()
     sub = np.zeros((len(rows), 3))
-    for wrist in _WRISTS:
+    goal = pos_b[rows][:, wrists] + common[rows, None]                                  # (n, 2, 3)
+    if gap is not None:
+        mid = goal.mean(axis=1)
+        half = 0.5 * np.asarray(gap, dtype=np.float64)[rows]
+        goal = np.stack([mid + half, mid - half], axis=1)
+    for k, wrist in enumerate(_WRISTS):
         fore = skeleton.PARENTS[wrist]
         upper = skeleton.PARENTS[fore]
-        q = two_bone_ik(q, offsets, (upper, fore, wrist), pos_b[rows, wrist] + common[rows], hint=pos_a[rows, fore])
+        q = two_bone_ik(q, offsets, (upper, fore, wrist), goal[:, k], hint=pos_a[rows, fore])
         world_q = kinematics.forward_kinematics(q, offsets, root_position=sub)[0]
         q[:, wrist] = Q.normalize(Q.multiply(Q.inverse(world_q[:, fore]), world_b[rows, wrist]))
     out = q_after.copy()
     out[rows] = Q.nlerp(q_after[rows], q, w[rows][:, None, None])
     return out
+
+
+def wrist_gap(q, offsets) -> np.ndarray:
+    """(T, 3) the left wrist's position minus the right one's, root at the origin, for local
+    rotations ``q`` (T, 22, 4) on the skeleton ``offsets`` (its units)."""
+    q = np.asarray(q, dtype=np.float64)
+    pos = kinematics.forward_kinematics(q, offsets, root_position=np.zeros((len(q), 3)))[1]
+    return pos[:, _WRISTS[0]] - pos[:, _WRISTS[1]]
 
 
 def summary(pushed) -> str:

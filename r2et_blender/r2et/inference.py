@@ -424,7 +424,7 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     elif getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
         from ..core.contact_step import contact_step
 
-        q_shape, step_report = contact_step(geo, q_shape, source_dist)
+        q_shape, step_report = contact_step(geo, q_shape, source_dist, claps=clap_weight)
         step_weight = step_report.weight
     guard_scale = None
     if getattr(method, "guard", False) and geo is not None:
@@ -453,8 +453,11 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
                                            keep_hands=PO.KEEP_HANDS,
                                            together=clap_weight, hold_weight=PO.HOLD_WEIGHT)
         if clap_weight is not None:
+            # the held hands as far apart as the performer's (its wrists' offset, in its root
+            # frame, scaled to the target)
+            gap = PO.wrist_gap(q_copy, motion.offsets) * (character.height / motion.height)
             q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
-                                       smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo)
+                                       smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo, gap=gap)
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)
