@@ -302,3 +302,24 @@ def test_the_hold_brings_apart_hands_together_where_the_performers_touch(broad_g
         :, [skeleton.JOINT_INDEX["LeftHand"], skeleton.JOINT_INDEX["RightHand"]]].mean(axis=1)
     assert np.allclose(mid(held)[1:], mid(q)[1:], atol=1e-6)
     assert np.allclose(P.wrist_gap(q, broad_geo.offsets)[:, 0], 0.24, atol=1e-6)
+
+
+def test_clasped_hands_that_touch_the_performers_body_rest_on_the_targets_together(broad_geo):
+    """Hands together 12 cm in front of the broad body; the performer's clasped hands rest on its
+    belly (``touch``). Held with the body given, both move along its normal until the nearer one
+    is on the surface, the wrists' offset kept; without ``touch`` they stay where they were."""
+    from r2et_blender.core import contact_transfer as CT
+
+    t = 4
+    chest = kinematics.rest_positions(broad_geo.offsets)[skeleton.JOINT_INDEX["Spine1"]] - broad_geo.offsets[0]
+    q = CT.two_bone_ik(pose(t), broad_geo.offsets, 0, np.tile(chest + [0.03, -0.05, 0.3], (t, 1)))
+    q = CT.two_bone_ik(q, broad_geo.offsets, 1, np.tile(chest + [-0.03, -0.05, 0.3], (t, 1)))
+    d0 = CF.region_distances(broad_geo, q)[0][:, :2]
+    assert (d0.min(axis=-1) > 0.08).all()
+    weight = np.ones(t)
+    touch = np.array([0.0, 1.0, 1.0, 1.0])
+    held = P.hold_together(q, q, broad_geo.offsets, weight, geo=broad_geo, touch=touch)
+    d = CF.region_distances(broad_geo, held)[0][:, :2]
+    assert np.allclose(held[0], P.hold_together(q, q, broad_geo.offsets, weight, geo=broad_geo)[0])
+    assert (np.abs(d[1:].min(axis=-1)) < 0.01).all()
+    assert np.allclose(P.wrist_gap(held, broad_geo.offsets), P.wrist_gap(q, broad_geo.offsets), atol=1e-6)

@@ -24,7 +24,9 @@ body hulls of the target's and the performer's meshes):
   each joint's Δθ capped at ``max_angle``; repeated ``iterations`` times (the distance and J
   measured anew each time);
 - the rotation the step added (q_shape⁻¹ · q_stepped per joint) is smoothed over time with the
-  same σ, so that a hand eases onto the body and off it.
+  same σ, so that a hand eases onto the body and off it;
+- where the performer's hands also touch each other (``claps``), s is scaled by one minus the
+  clap's weight: the push-out and the clap hold move such hands as one (:mod:`.push_out`).
 
 Only frames with s > 0 are computed. A performer without a mesh (a BVH motion) gets a body
 fitted to its skeleton (:mod:`.performer_body`, in :func:`..r2et.inference.retarget`); with no

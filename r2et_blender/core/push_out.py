@@ -43,8 +43,10 @@ the target's coarse body hulls):
 Where the performer's hands touch each other (a clap, folded arms), the push solves both arms
 as one system that also keeps the wrists' offset from each other (``together``), and
 :func:`hold_together` then moves the two hands as one, by a shared displacement from where they
-were before the contact step, so the push does not pull them apart (``carry_claps`` of the
-method; ``r2et_no_claps`` turns both off).
+were before the contact step, with the wrists as far apart as the performer's (:func:`wrist_gap`,
+scaled to the target: where q^γ had a clap apart the hold closes it), so the push does not pull
+them apart; the contact step gives way there (``carry_claps`` of the method; ``r2et_no_claps``
+turns all three off).
 Where the performer's hand touches its body the contact step (:mod:`.contact_step`) has already
 put the target's hand on the body's surface; the push then only keeps it from sinking deeper
 than the margin.
@@ -295,20 +297,43 @@ the push-out left it the clap hold may take a hand into the body before it lets 
 (:func:`hold_together` with ``geo``)."""
 
 
+TOUCH_ITERATIONS = 3
+"""Steps of :func:`hold_together`'s ``touch`` move (each measures the hands' distance anew)."""
+
+
 def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0,
                   geo: CF.ContactGeometry | None = None, tolerance: float = HOLD_TOLERANCE_M,
-                  gap=None) -> np.ndarray:
+                  gap=None, touch=None) -> np.ndarray:
     """:func:`_hold` (below), and with the target's contact geometry ``geo`` guarded: on frames
     where the held pose takes a hand more than ``tolerance`` deeper into the body than ``q_after``
     has it (the shared displacement carries one hand the way the other moved), the hold lets go,
     eased over time (σ = ``smoothing_frames``). Only the hands are checked: a forearm may rest on
     the body, as folded arms do. ``gap`` (T, 3): the left wrist's offset from the right one that
-    the held hands take (the performer's, scaled to the target; None: ``q_before``'s)."""
+    the held hands take (the performer's, scaled to the target; None: ``q_before``'s). ``touch``
+    (T,) in [0, 1], with ``geo``: where the performer's clasped hands also touch its body (hands
+    on the belly), the held hands move together, by that weight, along the body's normal until
+    the nearer one rests on the target's body (the contact step gives way on clap frames; this is
+    its move for two hands as one)."""
     held = _hold(q_before, q_after, offsets, weight, smoothing_frames, gap)
     if geo is None or geo.num_parts == 0:
         return held
     hands = slice(0, 2)
     rows = np.flatnonzero(np.asarray(weight, dtype=np.float64) > 0)   # elsewhere held is q_after
+    shift = None
+    if touch is not None and len(rows):
+        tw = np.clip(np.asarray(touch, dtype=np.float64), 0.0, 1.0)
+        sel = rows[tw[rows] > 0]
+        shift = np.zeros((len(held), 3))
+        i = np.arange(len(sel))
+        for _ in range(TOUCH_ITERATIONS if len(sel) else 0):   # the nearest face's plane changes as they move
+            d, n = CF.region_distances(geo, held[sel], 2)                              # (n, 2), (n, 2, 3)
+            near = d.argmin(axis=-1)
+            dc = d[i, near]
+            dc = np.where(np.isfinite(dc), dc, 0.0)
+            shift[sel] -= (tw[sel] * dc)[:, None] * n[i, near]
+            if smoothing_frames > 0 and len(held) > 2:   # eased over time, as the hold is
+                shift = temporal.smooth(shift, smoothing_frames)
+            held = _hold(q_before, q_after, offsets, weight, smoothing_frames, gap, shift)
     deeper = np.zeros(len(held), dtype=bool)
     if len(rows):
         deeper[rows] = (CF.region_distances(geo, held[rows])[0][:, hands]
@@ -320,10 +345,10 @@ def hold_together(q_before, q_after, offsets, weight, smoothing_frames: float = 
     spread = temporal.smooth(deeper.astype(np.float64), smoothing_frames) * 3.0 if smoothing_frames > 0 \
         else deeper.astype(np.float64)
     keep = 1.0 - np.clip(spread, 0.0, 1.0)
-    return _hold(q_before, q_after, offsets, np.asarray(weight, dtype=np.float64) * keep, smoothing_frames, gap)
+    return _hold(q_before, q_after, offsets, np.asarray(weight, dtype=np.float64) * keep, smoothing_frames, gap, shift)
 
 
-def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0, gap=None) -> np.ndarray:
+def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0, gap=None, shift=None) -> np.ndarray:
     """``q_after`` (T, 22, 4), the push-out of ``q_before``, with the two hands moved as one where
     ``weight`` (T,) in [0, 1] > 0 (the performer claps): both wrists displaced by one shared
     displacement, reached by two-bone IK of each arm (the elbow kept on the side the push put
@@ -333,7 +358,8 @@ def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0, gap
     by the fourth power of their lengths (close to the larger one, without jumping from one hand
     to the other), smoothed over time (σ = ``smoothing_frames``). With ``gap`` (T, 3) the two
     wrists are placed that far apart (left minus right) around their displaced midpoint instead:
-    the performer's hands touch, so the target's do, even where ``q_before`` had them apart."""
+    the performer's hands touch, so the target's do, even where ``q_before`` had them apart.
+    ``shift`` (T, 3): a further displacement of both wrists."""
     from .limb_ik import two_bone_ik
 
     q_after = np.array(q_after, dtype=np.float64)
@@ -358,6 +384,8 @@ def _hold(q_before, q_after, offsets, weight, smoothing_frames: float = 0.0, gap
         mid = goal.mean(axis=1)
         half = 0.5 * np.asarray(gap, dtype=np.float64)[rows]
         goal = np.stack([mid + half, mid - half], axis=1)
+    if shift is not None:
+        goal = goal + np.asarray(shift, dtype=np.float64)[rows, None]
     for k, wrist in enumerate(_WRISTS):
         fore = skeleton.PARENTS[wrist]
         upper = skeleton.PARENTS[fore]

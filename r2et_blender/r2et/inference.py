@@ -63,7 +63,8 @@ class InferenceSettings:
         self.carry_claps = bool(carry_claps)
         """With the checks and the push-out: whether the hands are held together where the
         performer's touch each other (:func:`..core.self_contacts.clap_weight`,
-        :func:`..core.push_out.hold_together`); ``r2et_no_claps`` turns it off."""
+        :func:`..core.push_out.hold_together`, the wrists as far apart as the performer's) and
+        the contact step gives way there; ``r2et_no_claps`` turns it off."""
         self.push_upper_arms = bool(push_upper_arms)
         """With the push-out: whether it also takes the upper arms out of the body's side
         (:mod:`..core.arm_samples`); ``r2et_no_upper`` turns it off."""
@@ -456,8 +457,15 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
             # the held hands as far apart as the performer's (its wrists' offset, in its root
             # frame, scaled to the target)
             gap = PO.wrist_gap(q_copy, motion.offsets) * (character.height / motion.height)
+            # and where the clasped hands also touch the performer's body, on the target's
+            touch = None
+            if source_dist is not None and getattr(method, "contact_step", False):
+                from ..core.contact_step import contact_weight
+
+                touch = contact_weight(np.asarray(source_dist, dtype=np.float64)).max(axis=-1)
             q_shape = PO.hold_together(before_arms, q_shape, geo.offsets, clap_weight,
-                                       smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo, gap=gap)
+                                       smoothing_frames=PO.SMOOTHING_S * float(motion.fps), geo=geo, gap=gap,
+                                       touch=touch)
     q_sem = with_facing(q_sem, yaw)
     q_shape = with_facing(q_shape, yaw)
     rotations = blend_numpy(q_sem, q_shape, w, method.strength, method.joint_weights, method.joint_modes)

@@ -43,8 +43,8 @@ VARIANTS: tuple[tuple[str, str, str, dict], ...] = (
      "full R²ET that looks for no contacts of a performer without a body (a BVH motion) instead of fitting a "
      "body to its skeleton", {"fit_performer": False}),
     ("r2et_no_claps", "R²ET w/o clap hold",
-     "full R²ET that lets the push-out take each hand out of the body its own way where the performer's hands "
-     "touch each other (claps and folded arms come apart more often)", {"carry_claps": False}),
+     "full R²ET that lets the contact step and the push-out move each hand its own way where the performer's "
+     "hands touch each other (claps and folded arms come apart more often)", {"carry_claps": False}),
     ("r2et_no_upper", "R²ET w/o upper-arm push",
      "full R²ET whose push-out takes only the hands and forearms out of the body, not the upper arms that sink "
      "into the side of a bulky body", {"push_upper_arms": False}),
