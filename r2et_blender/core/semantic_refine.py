@@ -130,20 +130,19 @@ def _jacobian(q: np.ndarray, offsets: np.ndarray, joints: list[int],
         lever = pos[:, moved] - pos[:, j, None, :]                               # (n, M, 3)
         diff = pos[:, moved, None, :] - pos[:, None, :, :]                       # (n, M, 22, 3)
         u_m = diff / np.maximum(d[:, moved], 1e-12)[..., None]
-        for a in range(3):
-            axis = np.zeros(3)
-            axis[a] = 1.0
-            omega = Q.rotate(world[:, j], axis)                                  # (n, 3)
-            dp = np.cross(omega[:, None, :], lever)                              # (n, M, 3)
-            if wrist is not None:
-                heights.append(np.cross(omega, pos[:, wrist] - pos[:, j])[:, 1])
-            # only rows and columns of moved joints change (symmetric: u_km = −u_mk)
-            row = np.einsum("nmka,nma->nmk", u_m, dp)                            # (n, M, 22)
-            dd = np.zeros((n, s.shape[1], s.shape[2]))
-            dd[:, moved, :] += row
-            dd[:, :, moved] += np.swapaxes(row, 1, 2)
-            cols.append(((dd - s * dd.sum(-1, keepdims=True)) / r[..., None]).reshape(n, -1))
-    return s.reshape(n, -1), np.stack(cols, axis=1), (np.stack(heights, axis=1) if wrist is not None else None)
+        # the three local axes at once: ω_a = R_j e_a, the columns of j's world rotation matrix
+        omega = np.swapaxes(Q.to_matrix(world[:, j]), -1, -2)                    # (n, 3 axes, 3)
+        dp = np.cross(omega[:, :, None, :], lever[:, None])                      # (n, 3, M, 3)
+        if wrist is not None:
+            heights.append(np.cross(omega, (pos[:, wrist] - pos[:, j])[:, None])[..., 1])   # (n, 3)
+        # only rows and columns of moved joints change (symmetric: u_km = −u_mk)
+        row = np.einsum("nmkc,namc->namk", u_m, dp)                              # (n, 3, M, 22)
+        dd = np.zeros((n, 3, s.shape[1], s.shape[2]))
+        dd[:, :, moved, :] += row
+        dd[:, :, :, moved] += np.swapaxes(row, -1, -2)
+        cols.append(((dd - s[:, None] * dd.sum(-1, keepdims=True)) / r[:, None, :, None]).reshape(n, 3, -1))
+    jac = np.concatenate(cols, axis=1)                                           # (n, 3·J, 484)
+    return s.reshape(n, -1), jac, (np.concatenate(heights, axis=1) if wrist is not None else None)
 
 
 def refine_arms(q, offsets, target_matrices, *, weight=None, iterations: int = 1, damping: float = DAMPING,
