@@ -188,7 +188,9 @@ def test_geometry_does_not_depend_on_float_noise_of_the_mesh(broad_character):
     assert np.array_equal(da < -1e-3, db < -1e-3)
 
 
-def test_farthest_points_ties_go_to_the_lowest_index():
+def test_farthest_points_ties_are_broken_by_the_point_not_by_float_noise():
+    """A ring of equal distances, with noise far below the tie: always the same picks, by the
+    rule (largest |x|, then y, then the lowest index)."""
     ring = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4), np.zeros(8)], axis=-1)
     rng = np.random.default_rng(0)
     picks = {tuple(CF.farthest_points(ring + rng.normal(scale=1e-7, size=ring.shape), 3)) for _ in range(20)}
