@@ -155,6 +155,46 @@ def test_retarget_steps_the_shape_result_where_the_performer_touches(broad_chara
     assert r.info["performer_body"] is None and stepped.info["performer_body"] == "mesh"
 
 
+class _Shipped(r2et_inference.InferenceSettings):
+    """The shipped arrangement: the checks, the guard, the contact step and the push-out."""
+
+    name = "fake_r2et_shipped"
+
+    def __init__(self, push_out: bool = True):
+        self._set_inference(1.0, None, None, None, 16, r2et_inference.DEFAULT_SMOOTHING_S, {},
+                            guard=True, contact_step=True, checks=True, push_out=push_out, semantic_refine=False)
+
+
+def test_with_the_push_out_the_step_comes_after_the_guard(broad_character, monkeypatch):
+    """With the push-out the contact step runs after the contact guard, so the guard checks the
+    networks' correction only (it eased back steps whose hand on the body took the forearm a
+    little inside; the push-out takes such a forearm out instead), and the result keeps the
+    touching hand within the benchmark's 2 cm of the body with its forearm out of it. Without
+    the push-out the guard checks the step as before."""
+    from r2et_blender.core import contact_guard
+
+    calls = []
+    real_step, real_guard = S.contact_step, contact_guard.guard_shape
+    monkeypatch.setattr(S, "contact_step", lambda *a, **k: calls.append("step") or real_step(*a, **k))
+    monkeypatch.setattr(contact_guard, "guard_shape", lambda *a, **k: calls.append("guard") or real_guard(*a, **k))
+    target = broad_character.character()
+    t = 20
+    motion = Motion(name="touching", rotations=pose(t, left_fold=TOUCH), root_positions=np.tile(target.offsets[0], (t, 1)),
+                    fps=30.0, offsets=target.offsets, source=target)
+    forward = fixed_networks(pose(1, left_fold=HOVER)[0].astype(np.float32))
+    phi = np.zeros((skeleton.NUM_JOINTS, 3))
+    geo = CF.geometry(target.offsets, target.vertices, target.weights)
+    shipped = r2et_inference.retarget(_Shipped(), motion, target, forward, phi)
+    assert calls[-2:] == ["guard", "step"]        # the skeleton check's guard comes first of all
+    d = CF.region_distances(geo, shipped.info["q_shape"])[0]
+    assert (d[:, 0] < 0.02).all() and (d[:, 0] > -0.003).all()      # the left hand on the body
+    assert (d[:, 2] > -0.003).all()                                   # its forearm out of it
+    assert (shipped.info["contact_step"][:, 0] > 0.99).all() and shipped.info["push_out"][:, 0].any()
+    calls.clear()
+    r2et_inference.retarget(_Shipped(push_out=False), motion, target, forward, phi)
+    assert calls[-2:] == ["step", "guard"]
+
+
 def test_summary_for_the_user():
     w = np.zeros((30, 2))
     assert S.summary(None) == "" and S.summary(w) == ""

@@ -322,7 +322,10 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
     ``method.contact_transfer``: no contact step; the performer's self-contacts carried onto q^γ
     and q^{γ+φ} after the guard, :mod:`.contact_transfer`) → with the checks and the push-out,
     the arms of q^{γ+φ} taken out of the body (:mod:`.push_out`) → the blend → with the checks,
-    the performer's planted feet held in place in both (:mod:`.foot_plant`)."""
+    the performer's planted feet held in place in both (:mod:`.foot_plant`). With the push-out
+    the contact step comes after the guard: the guard checks the networks' correction, and the
+    push-out, not the guard, takes out a forearm that the step's hand on the body brings in
+    (the guard undid such steps: ``docs/training.md``)."""
     from ..core import contact_features as CF
     from ..core.root_motion import scaled_root_trajectory
 
@@ -417,12 +420,14 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
         clap_weight = performer_claps
     step_weight = found = None
     before_arms = q_shape   # the arms before the contact corrections (claps are held from here)
+    stepping = getattr(method, "contact_step", False) and geo is not None and source_dist is not None
     if getattr(method, "contact_transfer", False) and geo is not None:   # the performer's contacts, carried below
         from ..core import contact_transfer, self_contacts
 
         found = self_contacts.find(contact_geometry(performer_char) if performer_char is not None else None, q_copy,
                                    smoothing_frames=contact_transfer.SMOOTHING_S * float(motion.fps))
-    elif getattr(method, "contact_step", False) and geo is not None and source_dist is not None:
+        stepping = False
+    elif stepping and not pushing:   # before the guard, which checks it with the networks' correction
         from ..core.contact_step import contact_step
 
         q_shape, step_report = contact_step(geo, q_shape, source_dist, claps=clap_weight)
@@ -441,6 +446,11 @@ def retarget(method, motion: Motion, character: Character, networks: Networks, p
 
         q_sem, q_shape, transfer_report = carry(geo, q_sem, q_shape, found)
         step_weight = transfer_report.weight
+    if stepping and pushing:   # after the guard: the push-out takes out what the step brings in
+        from ..core.contact_step import contact_step
+
+        q_shape, step_report = contact_step(geo, q_shape, source_dist, claps=clap_weight)
+        step_weight = step_report.weight
     push_report = None
     if pushing:   # last of the arms' corrections: no hand or forearm left inside the body
         from ..core import push_out as PO
