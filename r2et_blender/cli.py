@@ -265,6 +265,13 @@ def run_retarget(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001
         print(_error_line(target, exc), file=err)
         return 1
+    # the target as checked is in a fresh scene, only read: the first source to need a target
+    # takes it as it is (a single clip imports the target once), every later one imports it anew
+    checked = [target_arm]
+
+    def load_target():
+        return checked.pop() if checked else _load_target(file_io, target, args.target_armature)
+
     progress = _Progress(len(sources), err, enabled=len(sources) > 1 and not args.quiet)
     for src, out in zip(sources, outs):
         if out in unwritable:
@@ -272,7 +279,7 @@ def run_retarget(args: argparse.Namespace) -> int:
             continue
         notes = list(target_notes)
         try:
-            report = retarget_file(src, out, lambda: _load_target(file_io, target, args.target_armature),
+            report = retarget_file(src, out, load_target,
                                    method=args.method, fps=fps, copy_extras=not args.no_extras,
                                    source_mapping=src_map, target_mapping=tgt_map, spec=spec,
                                    r2et_method=r2et_method, source_armature=args.source_armature,

@@ -115,6 +115,41 @@ def test_batch_one_bad_file_does_not_stop_the_others(inputs, tmp_path, capsys):
     assert "3/3" in err  # the progress bar got to the end
 
 
+def test_the_checked_target_serves_the_first_clip(inputs, tmp_path, capsys, monkeypatch):
+    """The target is imported once to check it; the first clip is retargeted onto that import (a
+    single clip imports the target once), each later clip onto a fresh import, and a bad file
+    before it leaves the checked target to the next good one. The keys match a batch's."""
+    from r2et_blender.blender import file_io
+
+    imports = []
+    real = file_io.import_file
+    monkeypatch.setattr(file_io, "import_file", lambda path, *a, **k: imports.append(Path(path).name) or real(path, *a, **k))
+    one = tmp_path / "one.blend"
+    code, err = _retarget(capsys, "-s", inputs.short, "-t", inputs.character, "-o", one, "--fps", FPS, "-m", "copy")
+    assert code == 0, err
+    assert imports.count(inputs.character.name) == 1
+    imports.clear()
+    out = tmp_path / "b_{source}.blend"
+    code, err = _retarget(capsys, "-s", inputs.corrupt, inputs.short, inputs.clip, "-t", inputs.character, "-o", out,
+                          "--fps", FPS, "-m", "copy")
+    assert code == 1 and len(error_lines(err)) == 1
+    assert imports.count(inputs.character.name) == 2       # checked (used by short_bye), then anew for the clip
+    first, batched = _keys(one), _keys(tmp_path / "b_short_bye.blend")
+    assert first.keys() == batched.keys() and len(first) > 20
+    assert all(np.array_equal(first[k], batched[k]) for k in first)
+
+
+def _keys(path: Path) -> dict:
+    """Every F-curve's (frames, values) in a written .blend's retargeted action, by data path."""
+    import bpy
+
+    from balance_checks import _curves
+
+    bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o.animation_data and o.animation_data.action)
+    return {k: np.concatenate(v) for k, v in _curves(obj.animation_data.action, obj).items()}
+
+
 def test_out_folder_and_format(inputs, tmp_path, capsys):
     out = tmp_path / "results"
     code, err = _retarget(capsys, "-s", inputs.short, "-t", inputs.character, "-o", out, "--format", "bvh",
