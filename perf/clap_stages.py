@@ -8,7 +8,7 @@ windows, six pairs per window cycling through the validation cast's ordered pair
 ``--all-windows`` every window of those groups, each on the pairs the same cycling gives it.
 For every window·pair whose performer claps (:func:`..core.self_contacts.find` on the
 performer's body), the method retargets it once; the stages' outputs are recorded on the way
-(the contact step's, the shape guard's, the push-out's and the clap hold's rotations, the last
+(the shape guard's, the contact step's, the push-out's and the clap hold's rotations, the last
 call of each) and each is measured like the benchmark's ``hand_hand`` *kept*
 (``evaluation/self_contact.py``: the share of the performer's clap frames where the target's
 hands are within 3 cm). Rows: Copy, q^γ, each stage, the result. Prints one table; nothing is
@@ -22,7 +22,6 @@ import numpy as np
 
 import _env  # noqa: F401  (Blender user folder, cache, sys.path: perf/_env.py)
 
-from r2et_blender.core import contact_guard, contact_step, push_out  # noqa: E402
 from r2et_blender.core import methods as methods_mod  # noqa: E402
 from r2et_blender.core import self_contacts as SC  # noqa: E402
 from r2et_blender.core.types import Motion  # noqa: E402
@@ -30,20 +29,7 @@ from r2et_blender.dataset import bandai  # noqa: E402
 from r2et_blender.evaluation import cli, runner  # noqa: E402
 from r2et_blender.evaluation import self_contact as measures  # noqa: E402
 from r2et_blender.r2et import inference  # noqa: E402
-
-STAGES = (("contact step", contact_step, "contact_step"), ("guard", contact_guard, "guard_shape"),
-          ("push-out", push_out, "push_out"), ("clap hold", push_out, "hold_together"))
-"""(row name, module, function) of the recorded stages (as in ``perf/contact_stages.py``)."""
-
-
-def _recording(store: dict, name: str, fn):
-    def wrapped(*args, **kwargs):
-        out = fn(*args, **kwargs)
-        store[name] = np.array(out[0] if isinstance(out, tuple) else out)
-        return out
-
-    return wrapped
-
+from contact_stages import STAGES, recording  # noqa: E402  (the same stages, recorded the same way)
 
 def _windows(motions, groups: set[str], all_windows: bool) -> list[tuple[int, Motion]]:
     """(index for the pair cycling, window) of the groups' windows, as the benchmark picks them."""
@@ -71,7 +57,7 @@ def main() -> None:
     seen: dict[str, np.ndarray] = {}
     originals = [(module, fn, getattr(module, fn)) for _, module, fn in STAGES]
     for (name, module, fn), (_, _, orig) in zip(STAGES, originals):
-        setattr(module, fn, _recording(seen, name, orig))
+        setattr(module, fn, recording(seen, name, orig))
     kept: dict[str, list] = {}
     try:
         for index, win in _windows(motions, set(args.groups.split(",")), args.all_windows):

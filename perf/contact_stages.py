@@ -12,8 +12,9 @@ is measured like the benchmark's self-contact measures (``evaluation/self_contac
 ``hand_torso`` kept (share of the performer's hand-on-torso frames where the target's hand is
 within 2 cm of its body hulls) with its median location error, and ``forearm_torso`` kept.
 Rows: Copy, q^γ (the skeleton-aware pose, as returned), each stage in the inference's order
-(the contact step, the guard of the shape correction, the push-out, the hold; without a shape
-guard the guard row is the skeleton check's, on q^γ), and the final blend by the gate and the
+with the push-out (the guard of the shape correction, the contact step, the push-out, the hold;
+without the push-out the step comes before the guard; without a shape guard the guard row is the
+skeleton check's, on q^γ), and the final blend by the gate and the
 strength (``--method`` decides which stages run). Prints one table (a stage that ran on some windows only, e.g. the
 clap hold, counts those windows' frames); nothing is written.
 """
@@ -34,14 +35,15 @@ from r2et_blender.evaluation import cli, contact_set, runner  # noqa: E402
 from r2et_blender.evaluation import self_contact as measures  # noqa: E402
 from r2et_blender.r2et import inference  # noqa: E402
 
-STAGES = (("contact step", contact_step, "contact_step"), ("guard", contact_guard, "guard_shape"),
+STAGES = (("guard", contact_guard, "guard_shape"), ("contact step", contact_step, "contact_step"),
           ("push-out", push_out, "push_out"), ("clap hold", push_out, "hold_together"))
 """(row name, module, function) of the recorded stages: each function's first output (its
-rotations) is kept, last call of a run (the guard runs twice: in the skeleton check and after
-the contact step)."""
+rotations) is kept, last call of a run (the guard runs twice: in the skeleton check and on the
+shape correction)."""
 
 
-def _recording(store: dict, name: str, fn):
+def recording(store: dict, name: str, fn):
+    """``fn`` wrapped so that each call stores its first output (its rotations) in ``store[name]``."""
     def wrapped(*args, **kwargs):
         out = fn(*args, **kwargs)
         store[name] = np.array(out[0] if isinstance(out, tuple) else out)
@@ -65,7 +67,7 @@ def main() -> None:
     seen: dict[str, np.ndarray] = {}
     originals = [(module, fn, getattr(module, fn)) for _, module, fn in STAGES]
     for (name, module, fn), (_, _, orig) in zip(STAGES, originals):
-        setattr(module, fn, _recording(seen, name, orig))
+        setattr(module, fn, recording(seen, name, orig))
     rows: dict[str, dict[str, list]] = {}
     try:
         for clip in contact_set.contact_clips(a.character, bandai.default_cache()):

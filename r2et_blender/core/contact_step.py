@@ -34,8 +34,7 @@ performer body at all the contact is unknown and nothing changes; a target witho
 is left as it is too. Without the push-out the contact guard (:mod:`.contact_guard`) runs after
 the step and checks it together with the networks' correction; with it (the default) the step
 runs after the guard, and the push-out takes out a forearm that a hand rested on the body brings
-in (the guard had eased such steps back: on the validation split the contact error was 0.59×
-Copy's against 0.48× now, ``docs/training.md``).
+in (the guard had eased such steps back; the figures are in ``docs/training.md``).
 
 Frames and units: local rotations (T, 22, 4) (w, x, y, z) of the canonical skeleton (Y up),
 root at the origin (only the pose relative to the root matters); distances in metres. numpy only.
